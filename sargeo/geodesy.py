@@ -1,0 +1,92 @@
+"""Datum and frame helpers: CRS <-> ECEF through pyproj, WGS84 geodetic coordinates, ENU bases.
+
+Object space is ECEF WGS84 (EPSG:4978, metres); geodetic input/output defaults to EPSG:4979
+(longitude, latitude in degrees, ellipsoidal height in metres), SPEC section 1.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import pyproj
+
+from . import kernels
+from .errors import InputError
+
+ECEF = "EPSG:4978"
+GEODETIC = "EPSG:4979"
+
+
+def parse_crs(text, source: str = "--crs") -> pyproj.CRS:
+    """A :class:`pyproj.CRS` from user text; InputError naming ``source`` if pyproj rejects it."""
+    try:
+        return pyproj.CRS.from_user_input(text)
+    except pyproj.exceptions.CRSError:
+        raise InputError(source, "crs", "a CRS that pyproj understands (e.g. EPSG:4979)",
+                         got=str(text)) from None
+
+
+@lru_cache(maxsize=64)
+def _transformer(src: str, dst: str) -> pyproj.Transformer:
+    return pyproj.Transformer.from_crs(pyproj.CRS.from_user_input(src),
+                                       pyproj.CRS.from_user_input(dst), always_xy=True)
+
+
+def _crs_key(crs) -> str:
+    return crs.to_wkt() if isinstance(crs, pyproj.CRS) else parse_crs(crs).to_wkt()
+
+
+def to_ecef(x, y, z, crs=GEODETIC) -> np.ndarray:
+    """(N, 3) ECEF metres of points given in ``crs`` (x, y, z as that CRS orders them with
+    ``always_xy``: longitude/easting first). A 2D CRS needs z as ellipsoidal height."""
+    crs = parse_crs(crs) if not isinstance(crs, pyproj.CRS) else crs
+    x, y, z = (np.asarray(v, dtype=float) for v in (x, y, z))
+    if len(crs.axis_info) < 3 and not crs.is_compound:
+        # a 2D CRS: reach geodetic lon/lat first, then take z as ellipsoidal height
+        lon, lat = _transformer(_crs_key(crs), _crs_key(parse_crs("EPSG:4326"))).transform(x, y)
+        x, y = lon, lat
+        crs = parse_crs(GEODETIC)
+    X, Y, Z = _transformer(_crs_key(crs), _crs_key(parse_crs(ECEF))).transform(x, y, z)
+    return np.stack([X, Y, Z], axis=-1)
+
+
+def from_ecef(xyz, crs=GEODETIC):
+    """Coordinates (x, y, z) in ``crs`` of (N, 3) ECEF points; z is ellipsoidal height for a 2D
+    CRS."""
+    crs = parse_crs(crs) if not isinstance(crs, pyproj.CRS) else crs
+    xyz = np.asarray(xyz, dtype=float)
+    if len(crs.axis_info) < 3 and not crs.is_compound:
+        lon, lat, h = _transformer(_crs_key(parse_crs(ECEF)), _crs_key(parse_crs(GEODETIC))
+                                   ).transform(xyz[..., 0], xyz[..., 1], xyz[..., 2])
+        x, y = _transformer(_crs_key(parse_crs("EPSG:4326")), _crs_key(crs)).transform(lon, lat)
+        return np.asarray(x), np.asarray(y), np.asarray(h)
+    x, y, z = _transformer(_crs_key(parse_crs(ECEF)), _crs_key(crs)).transform(
+        xyz[..., 0], xyz[..., 1], xyz[..., 2])
+    return np.asarray(x), np.asarray(y), np.asarray(z)
+
+
+def geodetic(xyz) -> np.ndarray:
+    """(N, 3) WGS84 latitude (rad), longitude (rad), ellipsoidal height (m) of ECEF points; the
+    compiled kernel that the sensor models use for the ellipsoid normal."""
+    xyz = np.ascontiguousarray(np.atleast_2d(np.asarray(xyz, dtype=float)))
+    return kernels.geodetic_many(xyz)
+
+
+def geodetic_to_ecef(lat_rad, lon_rad, h_m) -> np.ndarray:
+    """(N, 3) ECEF of WGS84 geodetic coordinates (closed form)."""
+    a, e2 = kernels.WGS84_A, kernels.WGS84_E2
+    sl, cl = np.sin(lat_rad), np.cos(lat_rad)
+    n = a / np.sqrt(1.0 - e2 * sl * sl)
+    return np.stack([(n + h_m) * cl * np.cos(lon_rad), (n + h_m) * cl * np.sin(lon_rad),
+                     (n * (1.0 - e2) + h_m) * sl], axis=-1)
+
+
+def enu_basis(lat_rad, lon_rad) -> np.ndarray:
+    """(..., 3, 3) rows east, north, up (ECEF unit vectors) at geodetic lat/lon."""
+    sl, cl = np.sin(lat_rad), np.cos(lat_rad)
+    so, co = np.sin(lon_rad), np.cos(lon_rad)
+    e = np.stack([-so, co, np.zeros_like(so)], axis=-1)
+    n = np.stack([-sl * co, -sl * so, cl], axis=-1)
+    u = np.stack([cl * co, cl * so, sl], axis=-1)
+    return np.stack([e, n, u], axis=-2)

@@ -1,0 +1,1 @@
+"""Readers and writers: the only modules of sargeo that touch files."""

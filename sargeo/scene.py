@@ -1,0 +1,375 @@
+"""Frozen value types of a SAR scene (SPEC section 7, ``sargeo-scene/1``).
+
+Everything here is validated on construction: a :class:`Scene` that exists is usable. Times are
+seconds after the scene's ``epoch``; angles are radians in code; image coordinates are
+pixel-centre based (line, column) as in SPEC section 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from .errors import InputError
+
+#: Speed of light in vacuum, m/s.
+SPEED_OF_LIGHT = 299792458.0
+
+LOOK_SIDES = ("left", "right")
+
+
+def _finite(value, field_name: str, positive: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError("scene", field_name, "a number", got=value) from None
+    if not np.isfinite(v):
+        raise InputError("scene", field_name, "a finite number", got=value)
+    if positive and v <= 0:
+        raise InputError("scene", field_name, "a positive number", got=value)
+    return v
+
+
+def _array(value, field_name: str, shape_tail: tuple = (), n: Optional[int] = None) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("scene", field_name, "an array of numbers") from None
+    want = "(n, " + ", ".join(map(str, shape_tail)) + ")" if shape_tail else "(n,)"
+    if a.ndim != 1 + len(shape_tail) or a.shape[1:] != shape_tail:
+        raise InputError("scene", field_name, f"an array of shape {want}", got=f"shape {a.shape}")
+    if n is not None and a.shape[0] != n:
+        raise InputError("scene", field_name, f"{n} entries (as many as times_s)",
+                         got=a.shape[0])
+    if not np.all(np.isfinite(a)):
+        raise InputError("scene", field_name, "finite numbers (no NaN or infinity)")
+    a.setflags(write=False)
+    return a
+
+
+def _increasing_times(value, field_name: str, minimum: int) -> np.ndarray:
+    t = _array(value, field_name)
+    if t.size < minimum:
+        raise InputError("scene", field_name, f"at least {minimum} samples", got=t.size)
+    if np.any(np.diff(t) <= 0):
+        raise InputError("scene", field_name, "strictly increasing times")
+    return t
+
+
+@dataclass(frozen=True)
+class Radar:
+    """Radar constants: ``wavelength_m`` and the ``look_side`` (``left``/``right`` of the
+    velocity, seen from above)."""
+
+    wavelength_m: float
+    look_side: str = "right"
+
+    def __post_init__(self):
+        object.__setattr__(self, "wavelength_m",
+                           _finite(self.wavelength_m, "radar.wavelength_m", positive=True))
+        if self.look_side not in LOOK_SIDES:
+            raise InputError("scene", "radar.look_side", "one of 'left', 'right'",
+                             got=self.look_side)
+
+    @property
+    def look_sign(self) -> float:
+        """+1 for left looking, -1 for right looking (the sign of the cross-track component of
+        the look vector on the flight frame's Y axis, which points left)."""
+        return 1.0 if self.look_side == "left" else -1.0
+
+
+@dataclass(frozen=True, eq=False)
+class GroundRangeRecord:
+    """One slant-range <-> ground-range conversion record (Sentinel-1 GRD, SPEC section 1)."""
+
+    time_s: float
+    gr0_m: float
+    srgr: np.ndarray
+    sr0_m: float
+    grsr: np.ndarray
+
+    def __post_init__(self):
+        for name in ("time_s", "gr0_m", "sr0_m"):
+            object.__setattr__(self, name, _finite(getattr(self, name),
+                                                   f"image.ground_range.{name}"))
+        for name in ("srgr", "grsr"):
+            a = _array(getattr(self, name), f"image.ground_range.{name}")
+            if a.size == 0:
+                raise InputError("scene", f"image.ground_range.{name}", "at least one coefficient")
+            object.__setattr__(self, name, a)
+
+
+@dataclass(frozen=True)
+class Burst:
+    """A TOPS burst: ``lines`` image lines from ``first_line``, the first at
+    ``first_line_time_s``."""
+
+    first_line: int
+    lines: int
+    first_line_time_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class ImageGrid:
+    """The image's sampling in time and range (SPEC section 1).
+
+    Line ``l`` is imaged at ``first_line_time_s + l * line_interval_s`` (per burst for TOPS);
+    column ``c`` is at slant range ``near_range_m + c * range_pixel_m``, or, for ground-range
+    products, at ground range ``c * ground_pixel_m`` converted with the nearest
+    :class:`GroundRangeRecord`.
+    """
+
+    lines: int
+    columns: int
+    first_line_time_s: float
+    line_interval_s: float
+    near_range_m: float
+    range_pixel_m: float
+    azimuth_pixel_m: float
+    bistatic_reference_range_m: Optional[float] = None
+    ground_range: Optional[tuple] = None
+    ground_pixel_m: Optional[float] = None
+    bursts: Optional[tuple] = None
+
+    def __post_init__(self):
+        for name in ("lines", "columns"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
+                raise InputError("scene", f"image.{name}", "a positive integer", got=v)
+        object.__setattr__(self, "first_line_time_s",
+                           _finite(self.first_line_time_s, "image.first_line_time_s"))
+        for name in ("line_interval_s", "range_pixel_m", "azimuth_pixel_m"):
+            object.__setattr__(self, name, _finite(getattr(self, name), f"image.{name}",
+                                                   positive=True))
+        object.__setattr__(self, "near_range_m",
+                           _finite(self.near_range_m, "image.near_range_m", positive=True))
+        if self.bistatic_reference_range_m is not None:
+            object.__setattr__(self, "bistatic_reference_range_m",
+                               _finite(self.bistatic_reference_range_m,
+                                       "image.bistatic_reference_range_m", positive=True))
+        if self.ground_range is not None:
+            recs = tuple(self.ground_range)
+            if not recs:
+                raise InputError("scene", "image.ground_range", "at least one record")
+            if self.ground_pixel_m is None:
+                raise InputError("scene", "image.ground_pixel_m",
+                                 "a positive number when image.ground_range is given")
+            object.__setattr__(self, "ground_range", recs)
+            object.__setattr__(self, "ground_pixel_m",
+                               _finite(self.ground_pixel_m, "image.ground_pixel_m", positive=True))
+            times = np.array([r.time_s for r in recs])
+            if np.any(np.diff(times) <= 0):
+                raise InputError("scene", "image.ground_range.time_s", "strictly increasing times")
+        if self.bursts is not None:
+            bursts = tuple(self.bursts)
+            if not bursts:
+                raise InputError("scene", "image.bursts", "at least one burst")
+            first = np.array([b.first_line for b in bursts])
+            if first[0] != 0 or np.any(np.diff(first) <= 0):
+                raise InputError("scene", "image.bursts.first_line",
+                                 "increasing first lines starting at 0")
+            object.__setattr__(self, "bursts", bursts)
+
+    # -- time <-> line -------------------------------------------------------------------
+    def _burst_arrays(self):
+        first = np.array([b.first_line for b in self.bursts], dtype=float)
+        t0 = np.array([b.first_line_time_s for b in self.bursts])
+        n = np.array([b.lines for b in self.bursts], dtype=float)
+        return first, t0, n
+
+    def line_to_time(self, line) -> np.ndarray:
+        """Imaging time (s) of (fractional) ``line``; for TOPS, in the burst the line is in."""
+        line = np.asarray(line, dtype=float)
+        if self.bursts is None:
+            return self.first_line_time_s + line * self.line_interval_s
+        first, t0, _ = self._burst_arrays()
+        b = np.clip(np.searchsorted(first, np.floor(line + 0.0), side="right") - 1,
+                    0, len(first) - 1)
+        return t0[b] + (line - first[b]) * self.line_interval_s
+
+    def time_to_line(self, t, burst=None):
+        """Line of imaging time ``t``; returns ``(line, burst_index)`` (burst index -1 when the
+        product has no bursts). Without ``burst`` the burst whose centre is nearest is used."""
+        t = np.asarray(t, dtype=float)
+        if self.bursts is None:
+            line = (t - self.first_line_time_s) / self.line_interval_s
+            return line, np.full(t.shape, -1, dtype=int)
+        first, t0, n = self._burst_arrays()
+        if burst is None:
+            mid = t0 + 0.5 * (n - 1) * self.line_interval_s
+            b = np.argmin(np.abs(t[..., None] - mid), axis=-1)
+        else:
+            b = np.broadcast_to(np.asarray(burst, dtype=int), t.shape)
+            if np.any((b < 0) | (b >= len(first))):
+                raise InputError("argument", "burst", f"burst indices in 0..{len(first) - 1}")
+        return first[b] + (t - t0[b]) / self.line_interval_s, b
+
+    def bistatic_shift_s(self, range_m) -> np.ndarray:
+        """Seconds to subtract from the (zero-)Doppler time to get the line time (SPEC 5)."""
+        if self.bistatic_reference_range_m is None:
+            return np.zeros(np.shape(range_m))
+        return (np.asarray(range_m) - self.bistatic_reference_range_m) / SPEED_OF_LIGHT
+
+    # -- range <-> column ----------------------------------------------------------------
+    def _nearest_record(self, t):
+        times = np.array([r.time_s for r in self.ground_range])
+        t = np.asarray(t, dtype=float)
+        if times.size == 1:
+            return np.zeros(t.shape, dtype=int)
+        mid = 0.5 * (times[1:] + times[:-1])
+        return np.searchsorted(mid, t)
+
+    def _per_record(self, t, shape, fn):
+        idx = np.broadcast_to(self._nearest_record(t), shape)
+        out = np.empty(shape)
+        for k in np.unique(idx):
+            sel = idx == k
+            out[sel] = fn(self.ground_range[k], sel)
+        return out
+
+    def column_to_range(self, column, t=None) -> np.ndarray:
+        """Slant range (m) of ``column``; ``t`` (s) selects the GRD record."""
+        column = np.asarray(column, dtype=float)
+        if self.ground_range is None:
+            return self.near_range_m + column * self.range_pixel_m
+        shape = np.broadcast_shapes(column.shape, np.shape(t))
+        g = np.broadcast_to(column * self.ground_pixel_m, shape)
+        return self._per_record(t, shape, lambda r, sel: np.polynomial.polynomial.polyval(
+            g[sel] - r.gr0_m, r.grsr))
+
+    def range_to_column(self, range_m, t=None) -> np.ndarray:
+        """Column of slant range ``range_m``; ``t`` (s) selects the GRD record."""
+        range_m = np.asarray(range_m, dtype=float)
+        if self.ground_range is None:
+            return (range_m - self.near_range_m) / self.range_pixel_m
+        shape = np.broadcast_shapes(range_m.shape, np.shape(t))
+        r_b = np.broadcast_to(range_m, shape)
+        return self._per_record(t, shape, lambda r, sel: np.polynomial.polynomial.polyval(
+            r_b[sel] - r.sr0_m, r.srgr)) / self.ground_pixel_m
+
+    def dcolumn_drange(self, range_m, t=None) -> np.ndarray:
+        """d column / d range (1/m) at ``range_m``."""
+        range_m = np.asarray(range_m, dtype=float)
+        if self.ground_range is None:
+            return np.full(range_m.shape, 1.0 / self.range_pixel_m)
+        shape = np.broadcast_shapes(range_m.shape, np.shape(t))
+        r_b = np.broadcast_to(range_m, shape)
+        return self._per_record(t, shape, lambda r, sel: np.polynomial.polynomial.polyval(
+            r_b[sel] - r.sr0_m, np.polynomial.polynomial.polyder(r.srgr))) / self.ground_pixel_m
+
+    @property
+    def last_line_time_s(self) -> float:
+        if self.bursts is None:
+            return self.first_line_time_s + (self.lines - 1) * self.line_interval_s
+        b = self.bursts[-1]
+        return b.first_line_time_s + (b.lines - 1) * self.line_interval_s
+
+
+@dataclass(frozen=True, eq=False)
+class Doppler:
+    """Doppler centroid ``f_D(R) = sum c_k (R - reference_range_m)^k`` in Hz (SPEC section 4)."""
+
+    reference_range_m: float
+    coefficients_hz: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "reference_range_m",
+                           _finite(self.reference_range_m, "doppler.reference_range_m"))
+        c = _array(self.coefficients_hz, "doppler.coefficients_hz")
+        if c.size == 0:
+            raise InputError("scene", "doppler.coefficients_hz", "at least one coefficient")
+        object.__setattr__(self, "coefficients_hz", c)
+
+    @classmethod
+    def zero(cls) -> "Doppler":
+        return cls(0.0, np.array([0.0]))
+
+    @property
+    def is_zero(self) -> bool:
+        return bool(np.all(self.coefficients_hz == 0))
+
+    def hz(self, range_m) -> np.ndarray:
+        return np.polynomial.polynomial.polyval(np.asarray(range_m) - self.reference_range_m,
+                                                self.coefficients_hz)
+
+    def dhz_drange(self, range_m) -> np.ndarray:
+        c = self.coefficients_hz
+        if c.size == 1:
+            return np.zeros(np.shape(range_m))
+        return np.polynomial.polynomial.polyval(np.asarray(range_m) - self.reference_range_m,
+                                                np.polynomial.polynomial.polyder(c))
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """ECEF state vectors: ``times_s`` (n,), ``positions_m`` (n, 3), ``velocities_mps`` (n, 3)."""
+
+    times_s: np.ndarray
+    positions_m: np.ndarray
+    velocities_mps: np.ndarray
+
+    def __post_init__(self):
+        t = _increasing_times(self.times_s, "trajectory.times_s", 2)
+        object.__setattr__(self, "times_s", t)
+        object.__setattr__(self, "positions_m",
+                           _array(self.positions_m, "trajectory.positions_m", (3,), t.size))
+        object.__setattr__(self, "velocities_mps",
+                           _array(self.velocities_mps, "trajectory.velocities_mps", (3,), t.size))
+
+    @property
+    def span_s(self) -> tuple:
+        return float(self.times_s[0]), float(self.times_s[-1])
+
+
+@dataclass(frozen=True, eq=False)
+class Attitude:
+    """POS attitude in the flight frame, radians, interpolated linearly in time (SPEC 5)."""
+
+    times_s: np.ndarray
+    pitch_rad: np.ndarray
+    yaw_rad: np.ndarray
+    roll_rad: np.ndarray
+
+    def __post_init__(self):
+        t = _increasing_times(self.times_s, "attitude.times_s", 1)
+        object.__setattr__(self, "times_s", t)
+        for name, key in (("pitch_rad", "pitch_deg"), ("yaw_rad", "yaw_deg"),
+                          ("roll_rad", "roll_deg")):
+            object.__setattr__(self, name, _array(getattr(self, name), f"attitude.{key}",
+                                                  n=t.size))
+
+    @classmethod
+    def constant(cls, pitch_rad: float, yaw_rad: float, roll_rad: float = 0.0) -> "Attitude":
+        return cls(np.array([0.0]), np.array([pitch_rad]), np.array([yaw_rad]),
+                   np.array([roll_rad]))
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """One SAR scene: identification, radar, image grid, Doppler, trajectory and POS attitude."""
+
+    id: str
+    sensor: str
+    epoch: str
+    radar: Radar
+    image: ImageGrid
+    doppler: Doppler
+    trajectory: Trajectory
+    attitude: Optional[Attitude] = None
+    strip: Optional[str] = None
+    raster: Optional[str] = None
+    source: Optional[str] = field(default=None, compare=False)
+
+    def __post_init__(self):
+        if not isinstance(self.id, str) or not self.id:
+            raise InputError("scene", "id", "a non-empty string", got=self.id)
+        if not isinstance(self.sensor, str) or not self.sensor:
+            raise InputError("scene", "sensor", "a non-empty string", got=self.sensor)
+        t0, t1 = self.trajectory.span_s
+        if self.image.first_line_time_s < t0 or self.image.last_line_time_s > t1:
+            raise InputError("scene", "trajectory.times_s",
+                             f"a span covering the image lines "
+                             f"({self.image.first_line_time_s:.3f}..{self.image.last_line_time_s:.3f} s)",
+                             got=f"{t0:.3f}..{t1:.3f} s")
