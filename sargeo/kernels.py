@@ -344,6 +344,9 @@ def solve_azimuth(points, tr, prm, att_t, att_p, att_y, dop,
             out_r[i] = math.nan
             out_side[i] = math.nan
             out_iter[i] = 0
+            if not (math.isfinite(p0) and math.isfinite(p1) and math.isfinite(p2)):
+                out_status[i] = STATUS_NOT_CONVERGED
+                continue
             # coarse solution: one Newton step from the middle node, then walk to the pair of
             # nodes that brackets the root (F decreases with time)
             km = k_nodes // 2

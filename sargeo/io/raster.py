@@ -1,0 +1,105 @@
+"""GeoTIFF access through rasterio; the one place where GDAL's corner-based transforms meet
+sargeo's pixel-centre convention (SPEC section 1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyproj
+
+from ..errors import InputError
+from ..geodesy import _transformer, _crs_key
+
+
+@dataclass(frozen=True, eq=False)
+class Dem:
+    """A DEM in memory: ``heights_m`` (rows, cols) with NaN for nodata, the rasterio affine
+    ``transform`` (corner based, as GDAL) and its ``crs``. Heights are ellipsoidal plus
+    ``geoid_offset_m`` (0 for an ellipsoidal DEM)."""
+
+    heights_m: np.ndarray
+    transform: object
+    crs: pyproj.CRS
+    source: str = "dem"
+    geoid_offset_m: float = 0.0
+
+    def sample_geodetic(self, lon_deg, lat_deg) -> np.ndarray:
+        """Bilinear ellipsoidal height at geodetic lon/lat (deg); NaN outside or on nodata."""
+        lon = np.asarray(lon_deg, dtype=float)
+        lat = np.asarray(lat_deg, dtype=float)
+        x, y = _transformer(_crs_key(pyproj.CRS.from_epsg(4326)), _crs_key(self.crs)).transform(
+            lon, lat)
+        return self.sample(np.asarray(x), np.asarray(y))
+
+    def sample(self, x, y) -> np.ndarray:
+        """Bilinear height at map coordinates of the DEM's CRS."""
+        inv = ~self.transform
+        col, row = inv * (np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        # corner-based (col, row) -> pixel-centre based indices
+        c = np.asarray(col) - 0.5
+        r = np.asarray(row) - 0.5
+        rows, cols = self.heights_m.shape
+        c0 = np.floor(c).astype(np.int64)
+        r0 = np.floor(r).astype(np.int64)
+        fc = c - c0
+        fr = r - r0
+        inside = (c0 >= 0) & (r0 >= 0) & (c0 < cols - 1) & (r0 < rows - 1)
+        # exact edge pixels are inside too
+        edge_c = (c0 == cols - 1) & (fc == 0)
+        edge_r = (r0 == rows - 1) & (fr == 0)
+        c0 = np.where(edge_c, cols - 2, c0)
+        fc = np.where(edge_c, 1.0, fc)
+        r0 = np.where(edge_r, rows - 2, r0)
+        fr = np.where(edge_r, 1.0, fr)
+        inside |= ((c0 >= 0) & (r0 >= 0) & (c0 < cols - 1) & (r0 < rows - 1)) & (edge_c | edge_r)
+        c0c = np.clip(c0, 0, max(cols - 2, 0))
+        r0c = np.clip(r0, 0, max(rows - 2, 0))
+        h = self.heights_m
+        v = ((1 - fr) * ((1 - fc) * h[r0c, c0c] + fc * h[r0c, c0c + 1])
+             + fr * ((1 - fc) * h[r0c + 1, c0c] + fc * h[r0c + 1, c0c + 1]))
+        return np.where(inside, v + self.geoid_offset_m, np.nan)
+
+
+def read_dem(path, geoid_offset_m: float = 0.0) -> Dem:
+    """Read band 1 of a GeoTIFF DEM (any CRS rasterio and pyproj understand)."""
+    import rasterio
+    try:
+        with rasterio.open(path) as ds:
+            if ds.crs is None:
+                raise InputError(path, "crs", "a georeferenced raster (no CRS found)")
+            data = ds.read(1).astype(float)
+            if ds.nodata is not None:
+                data[data == ds.nodata] = np.nan
+            try:
+                crs = pyproj.CRS.from_user_input(ds.crs.to_wkt())
+            except pyproj.exceptions.CRSError:
+                raise InputError(path, "crs", "a CRS pyproj understands",
+                                 got=str(ds.crs)) from None
+            return Dem(data, ds.transform, crs, str(path), geoid_offset_m)
+    except rasterio.errors.RasterioIOError as exc:
+        raise InputError(path, "(file)", "a readable GeoTIFF", got=str(exc).split("\n")[0]) from None
+
+
+def write_geotiff(path, data, transform, crs, nodata=None, tags=None,
+                  descriptions=None, compress="deflate") -> None:
+    """Write (bands, rows, cols) or (rows, cols) atomically as a tiled GeoTIFF."""
+    import rasterio
+    from .atomic import atomic_path
+    arr = np.asarray(data)
+    if arr.ndim == 2:
+        arr = arr[None]
+    profile = dict(driver="GTiff", width=arr.shape[2], height=arr.shape[1], count=arr.shape[0],
+                   dtype=arr.dtype, crs=crs, transform=transform, nodata=nodata, tiled=True,
+                   blockxsize=256, blockysize=256, compress=compress)
+    if arr.shape[1] < 256 or arr.shape[2] < 256:
+        profile.update(tiled=False)
+        profile.pop("blockxsize")
+        profile.pop("blockysize")
+    with atomic_path(path, suffix=".tif") as tmp:
+        with rasterio.open(tmp, "w", **profile) as ds:
+            ds.write(arr)
+            if tags:
+                ds.update_tags(**tags)
+            for i, d in enumerate(descriptions or [], start=1):
+                ds.set_band_description(i, d)

@@ -1,0 +1,209 @@
+"""Sentinel-1 SAFE annotation XML -> :class:`sargeo.scene.Scene` (stripmap/IW/EW SLC, GRD).
+
+All ESA-specific conventions live here (see ``shared/fixtures/sentinel1/README.md``):
+
+* zero-Doppler geometry, annotated state vectors interpolated as SPEC section 2;
+* the IPF's bulk bistatic correction: image line time = zero-Doppler time - (tau - tau_ref)/2,
+  with tau_ref the mid-range time of the image for stripmap. For IW/EW the reference is the
+  mid-range time of another sub-swath (not in the annotation), so it is estimated from the
+  product's own geolocation grid (one number, least squares over all grid points);
+* TOPS bursts: line time = burst azimuth time + (line - b * linesPerBurst) * interval;
+* GRD: ground range <-> slant range by the nearest ``coordinateConversion`` record.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..scene import (SPEED_OF_LIGHT, Burst, Doppler, GroundRangeRecord, ImageGrid, Radar, Scene,
+                     Trajectory)
+
+
+@dataclass(frozen=True, eq=False)
+class GeolocationGrid:
+    """The annotation's geolocation grid: times in seconds after the scene epoch."""
+
+    azimuth_time_s: np.ndarray
+    slant_range_time_s: np.ndarray
+    line: np.ndarray
+    pixel: np.ndarray
+    latitude_deg: np.ndarray
+    longitude_deg: np.ndarray
+    height_m: np.ndarray
+
+
+def is_annotation(path) -> bool:
+    p = Path(path)
+    if p.suffix.lower() != ".xml":
+        return False
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(512)
+    except OSError:
+        return False
+    return b"<product" in head
+
+
+class _Doc:
+    def __init__(self, path):
+        self.path = str(path)
+        try:
+            self.root = ET.parse(path).getroot()
+        except (OSError, ET.ParseError) as exc:
+            raise InputError(path, "(file)", "a readable Sentinel-1 annotation XML",
+                             got=str(exc)) from None
+        if self.root.tag != "product":
+            raise InputError(path, "(root)", "a <product> Sentinel-1 annotation",
+                             got=self.root.tag)
+
+    def node(self, xpath, base=None):
+        n = (base if base is not None else self.root).find(xpath)
+        if n is None or n.text is None:
+            raise InputError(self.path, xpath, "this element")
+        return n
+
+    def text(self, xpath, base=None) -> str:
+        return self.node(xpath, base).text.strip()
+
+    def float(self, xpath, base=None) -> float:
+        t = self.text(xpath, base)
+        try:
+            return float(t)
+        except ValueError:
+            raise InputError(self.path, xpath, "a number", got=t) from None
+
+    def floats(self, xpath, base=None) -> np.ndarray:
+        return np.array([float(v) for v in self.text(xpath, base).split()])
+
+    def time(self, xpath, base=None) -> np.datetime64:
+        t = self.text(xpath, base)
+        try:
+            return np.datetime64(t, "ns")
+        except ValueError:
+            raise InputError(self.path, xpath, "an ISO 8601 UTC time", got=t) from None
+
+
+def _seconds(t: np.datetime64, epoch: np.datetime64) -> float:
+    return float((t - epoch) / np.timedelta64(1, "ns")) * 1e-9
+
+
+def read_geolocation_grid(path, epoch=None) -> GeolocationGrid:
+    """The geolocation grid of an annotation; times relative to ``epoch`` (default: the
+    product's first line time, the epoch :func:`read_scene` uses)."""
+    doc = _Doc(path)
+    return _grid(doc, epoch if epoch is not None else
+                 doc.time("imageAnnotation/imageInformation/productFirstLineUtcTime"))
+
+
+def _grid(doc: _Doc, epoch) -> GeolocationGrid:
+    pts = doc.root.findall("geolocationGrid/geolocationGridPointList/geolocationGridPoint")
+    if not pts:
+        raise InputError(doc.path, "geolocationGrid/geolocationGridPointList",
+                         "at least one geolocationGridPoint")
+    cols = {k: [] for k in ("az", "rt", "line", "pixel", "lat", "lon", "h")}
+    for p in pts:
+        cols["az"].append(_seconds(doc.time("azimuthTime", p), epoch))
+        cols["rt"].append(doc.float("slantRangeTime", p))
+        cols["line"].append(doc.float("line", p))
+        cols["pixel"].append(doc.float("pixel", p))
+        cols["lat"].append(doc.float("latitude", p))
+        cols["lon"].append(doc.float("longitude", p))
+        cols["h"].append(doc.float("height", p))
+    a = {k: np.array(v) for k, v in cols.items()}
+    return GeolocationGrid(a["az"], a["rt"], a["line"], a["pixel"], a["lat"], a["lon"], a["h"])
+
+
+def read_scene(path) -> Scene:
+    """Read a Sentinel-1 annotation XML as a zero-Doppler :class:`Scene`."""
+    doc = _Doc(path)
+    ii = "imageAnnotation/imageInformation/"
+    epoch = doc.time(ii + "productFirstLineUtcTime")
+    mode = doc.text("adsHeader/mode")
+    product_type = doc.text("adsHeader/productType")
+    swath = doc.text("adsHeader/swath")
+    fs = doc.float("generalAnnotation/productInformation/rangeSamplingRate")
+    f0 = doc.float("generalAnnotation/productInformation/radarFrequency")
+    tau0 = doc.float(ii + "slantRangeTime")
+    ati = doc.float(ii + "azimuthTimeInterval")
+    lines = int(doc.float(ii + "numberOfLines"))
+    samples = int(doc.float(ii + "numberOfSamples"))
+    rps = doc.float(ii + "rangePixelSpacing")
+    aps = doc.float(ii + "azimuthPixelSpacing")
+
+    orbits = doc.root.findall("generalAnnotation/orbitList/orbit")
+    if len(orbits) < 2:
+        raise InputError(doc.path, "generalAnnotation/orbitList", "at least two orbit state vectors")
+    times = np.array([_seconds(doc.time("time", o), epoch) for o in orbits])
+    pos = np.array([[doc.float(f"position/{c}", o) for c in "xyz"] for o in orbits])
+    vel = np.array([[doc.float(f"velocity/{c}", o) for c in "xyz"] for o in orbits])
+    order = np.argsort(times)
+    times, pos, vel = times[order], pos[order], vel[order]
+    keep = np.concatenate([[True], np.diff(times) > 0])
+    times, pos, vel = times[keep], pos[keep], vel[keep]
+
+    bursts = None
+    burst_nodes = doc.root.findall("swathTiming/burstList/burst")
+    if burst_nodes:
+        lpb = int(doc.float("swathTiming/linesPerBurst"))
+        bursts = tuple(Burst(b * lpb, lpb, _seconds(doc.time("azimuthTime", n), epoch))
+                       for b, n in enumerate(burst_nodes))
+
+    ground_range = None
+    ground_pixel = None
+    if product_type == "GRD":
+        recs = []
+        for n in doc.root.findall("coordinateConversion/coordinateConversionList/"
+                                  "coordinateConversion"):
+            recs.append(GroundRangeRecord(_seconds(doc.time("azimuthTime", n), epoch),
+                                          doc.float("gr0", n), doc.floats("srgrCoefficients", n),
+                                          doc.float("sr0", n), doc.floats("grsrCoefficients", n)))
+        if not recs:
+            raise InputError(doc.path, "coordinateConversion/coordinateConversionList",
+                             "conversion records in a GRD product")
+        ground_range = tuple(recs)
+        ground_pixel = rps
+
+    applied = doc.root.find("imageAnnotation/processingInformation/"
+                            "bistaticDelayCorrectionApplied")
+    bistatic = applied is None or applied.text.strip().lower() == "true"
+    ref_range = None
+    if bistatic:
+        if mode in ("SM",) or mode.startswith("S"):
+            tau_ref = tau0 + (samples - 1) / (2.0 * fs)
+        else:
+            tau_ref = _estimate_tau_ref(doc, epoch, ati, bursts)
+        ref_range = 0.5 * SPEED_OF_LIGHT * tau_ref
+
+    image = ImageGrid(lines=lines, columns=samples, first_line_time_s=0.0, line_interval_s=ati,
+                      near_range_m=0.5 * SPEED_OF_LIGHT * tau0,
+                      range_pixel_m=SPEED_OF_LIGHT / (2.0 * fs), azimuth_pixel_m=aps,
+                      bistatic_reference_range_m=ref_range, ground_range=ground_range,
+                      ground_pixel_m=ground_pixel, bursts=bursts)
+    mission = doc.text("adsHeader/missionId")
+    scene_id = Path(path).stem
+    try:
+        return Scene(id=scene_id, sensor=f"{mission}-{swath}", epoch=str(epoch) + "Z",
+                     radar=Radar(SPEED_OF_LIGHT / f0, "right"), image=image,
+                     doppler=Doppler.zero(), trajectory=Trajectory(times, pos, vel),
+                     source=str(path))
+    except InputError as exc:
+        raise InputError(path, exc.field, exc.expected, exc.got) from None
+
+
+def _estimate_tau_ref(doc: _Doc, epoch, ati: float, bursts) -> float:
+    """IW/EW bistatic reference time: the grid tabulates zero-Doppler azimuth times against
+    image lines, and line time = azimuth time - (tau - tau_ref)/2 gives tau_ref per point."""
+    g = _grid(doc, epoch)
+    if bursts is None:
+        t_line = g.line * ati
+    else:
+        lpb = bursts[0].lines
+        b = np.clip((g.line // lpb).astype(int), 0, len(bursts) - 1)
+        t0 = np.array([x.first_line_time_s for x in bursts])
+        t_line = t0[b] + (g.line - b * lpb) * ati
+    return float(np.median(g.slant_range_time_s - 2.0 * (g.azimuth_time_s - t_line)))

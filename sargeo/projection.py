@@ -1,0 +1,102 @@
+"""Image -> ground: intersection of the range sphere and the model's cocone with a surface of
+given ellipsoidal height or a DEM, on the scene's look side (SPEC section 5).
+
+The look vector is parametrised on the cocone by its angle theta from the downward direction::
+
+    P(theta) = S + R [sin(b) e + cos(b) (cos(theta) n1 + sin(theta) n2)],  sin(b) = lambda f_D / 2|V|
+
+with ``n1`` the downward unit vector normal to the axis ``e`` and ``n2`` the look-side unit
+vector; theta solves h(P(theta)) = H by Newton, dh/dtheta = u(P) . dP/dtheta (u the ellipsoid
+normal, the gradient of the geodetic height).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from .geodesy import geodetic
+from .models import SensorModel
+from .solvers import newton
+
+
+@dataclass(frozen=True, eq=False)
+class GroundSolution:
+    """ECEF points (N, 3) (NaN where not solved), the ``converged`` mask and iterations."""
+
+    ecef: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+
+
+def _normal(lat, lon):
+    return np.stack([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)], axis=-1)
+
+
+def image_to_ground(model: SensorModel, line, column, height=None, dem=None,
+                    tol_m: float = 1e-6, maxiter: int = 40) -> GroundSolution:
+    """Ground points of image coordinates on the ellipsoidal ``height`` (m, scalar or per
+    point) or on ``dem`` (:class:`sargeo.io.raster.Dem`)."""
+    line = np.atleast_1d(np.asarray(line, dtype=float))
+    column = np.atleast_1d(np.asarray(column, dtype=float))
+    n = line.size
+    if (height is None) == (dem is None):
+        raise ValueError("give exactly one of height and dem")
+    t, _, rng = model.image_times(line, column)
+    st = model.state(t)
+    s = st[:, 0:3]
+    e = st[:, 6:9]
+    speed = st[:, 12]
+    sinb = model.scene.radar.wavelength_m * model.doppler_hz(rng) / (2.0 * speed)
+    cosb = np.sqrt(np.clip(1.0 - sinb ** 2, 0.0, 1.0))
+    gs = geodetic(s)
+    up = _normal(gs[:, 0], gs[:, 1])
+    n1 = -up + np.einsum("ij,ij->i", up, e)[:, None] * e
+    n1 /= np.linalg.norm(n1, axis=1)[:, None]
+    n2 = model.scene.radar.look_sign * np.cross(e, n1)
+
+    def point(theta, idx):
+        c, sn = np.cos(theta)[:, None], np.sin(theta)[:, None]
+        r = rng[idx, None]
+        p = s[idx] + r * (sinb[idx, None] * e[idx] + cosb[idx, None] * (c * n1[idx] + sn * n2[idx]))
+        dp = r * cosb[idx, None] * (-sn * n1[idx] + c * n2[idx])
+        return p, dp
+
+    h0 = np.broadcast_to(np.asarray(height if height is not None else np.nanmean(dem.heights_m),
+                                    dtype=float), (n,))
+    # spherical start: angle at the sensor between nadir and the look vector
+    rho_s = np.linalg.norm(s, axis=1)
+    rho_p = rho_s - gs[:, 2] + h0
+    cosg = (rho_s ** 2 + rng ** 2 - rho_p ** 2) / (2.0 * rho_s * rng)
+    theta0 = np.arccos(np.clip(cosg / np.maximum(cosb, 1e-12), -1.0, 1.0))
+    theta0 = np.where(np.isfinite(theta0), np.clip(theta0, 1e-3, np.pi / 2 - 1e-3), np.nan)
+
+    def target(p, idx):
+        if dem is None:
+            return h0[idx], None
+        g = geodetic(p)
+        return dem.sample_geodetic(np.degrees(g[:, 1]), np.degrees(g[:, 0])), g
+
+    def fun(theta, idx):
+        p, dp = point(theta, idx)
+        g = geodetic(p)
+        dh = np.einsum("ij,ij->i", _normal(g[:, 0], g[:, 1]), dp)
+        if dem is None:
+            return g[:, 2] - h0[idx], dh
+        href = dem.sample_geodetic(np.degrees(g[:, 1]), np.degrees(g[:, 0]))
+        delta = 1e-7
+        p2, _ = point(theta + delta, idx)
+        g2 = geodetic(p2)
+        href2 = dem.sample_geodetic(np.degrees(g2[:, 1]), np.degrees(g2[:, 0]))
+        return g[:, 2] - href, dh - (href2 - href) / delta
+
+    tol = tol_m / np.maximum(rng, 1.0)
+    res = newton(fun, theta0, tol, maxiter=maxiter, lower=0.0, upper=np.pi / 2)
+    ok = res.converged
+    out = np.full((n, 3), np.nan)
+    if np.any(ok):
+        idx = np.flatnonzero(ok)
+        out[idx] = point(res.x[idx], idx)[0]
+    return GroundSolution(out, ok, res.iterations)

@@ -1,0 +1,56 @@
+"""Generic vectorized Newton iteration over arrays of independent scalar problems."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+
+@dataclass(frozen=True, eq=False)
+class RootResult:
+    """Roots ``x`` (NaN where not converged), the ``converged`` mask and ``iterations``."""
+
+    x: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+
+    def __bool__(self) -> bool:
+        return bool(np.all(self.converged))
+
+
+def newton(fun: Callable, x0, tol: np.ndarray, maxiter: int = 30, lower=None,
+           upper=None) -> RootResult:
+    """Solve ``fun(x, idx) -> (g, dg)`` = 0 for every element, iterating only unconverged ones.
+
+    ``fun`` receives the current values and the indices they belong to and returns the
+    residuals and derivatives there. Steps are clipped to ``[lower, upper]``; an element
+    converges when its step is below ``tol`` (broadcast to x's shape).
+    """
+    x = np.array(x0, dtype=float, copy=True)
+    n = x.size
+    tol = np.broadcast_to(np.asarray(tol, dtype=float), x.shape)
+    lo = None if lower is None else np.broadcast_to(lower, x.shape)
+    hi = None if upper is None else np.broadcast_to(upper, x.shape)
+    conv = np.zeros(n, dtype=bool)
+    iters = np.zeros(n, dtype=np.int64)
+    active = np.flatnonzero(np.isfinite(x))
+    for _ in range(maxiter):
+        if active.size == 0:
+            break
+        g, dg = fun(x[active], active)
+        step = np.where(dg != 0, g / np.where(dg != 0, dg, 1.0), np.nan)
+        xn = x[active] - step
+        if lo is not None:
+            xn = np.maximum(xn, lo[active])
+        if hi is not None:
+            xn = np.minimum(xn, hi[active])
+        iters[active] += 1
+        bad = ~np.isfinite(xn)
+        done = (np.abs(step) < tol[active]) & ~bad
+        x[active] = xn
+        conv[active[done]] = True
+        active = active[~done & ~bad]
+    x[~conv] = np.nan
+    return RootResult(x, conv, iters)
