@@ -1,0 +1,1 @@
+"""The ``sargeo`` command line (installed as the package ``sargeo_cli``)."""

@@ -1,0 +1,129 @@
+"""Single-image orientation (paper Table 1): the residuals v_x, v_y (px) of each GCP under
+each model, and with --resect the least-squares estimation of the scene's Eq. 16 corrections
+(and, with --self-calibration, dx0/dy0) from its GCPs.
+
+  sargeo orient SCENE --points ground.csv --measurements image.csv
+                [--models leberl,rd,rcp,rcd] [--resect [--model rcd] [--self-calibration]
+                --orientation-out O.json] --json OUT
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from .common import add_crs_arg, add_prior_args, load_scene, log, priors_from
+
+
+def add_arguments(p):
+    p.add_argument("scene", metavar="SCENE")
+    p.add_argument("--points", required=True, help="ground points CSV (id,x,y,z)")
+    p.add_argument("--measurements", required=True,
+                   help="image measurements CSV (point_id,scene_id,line,column or id,line,column)")
+    p.add_argument("--models", default="leberl,rd,rcp,rcd",
+                   help="comma-separated models to report (default leberl,rd,rcp,rcd)")
+    p.add_argument("--json", required=True, help="report JSON")
+    p.add_argument("--resect", action="store_true", help="estimate the Eq. 16 corrections")
+    p.add_argument("--model", default="rcd", choices=["rd", "leberl", "rcd", "rcp"],
+                   help="model of the resection (default rcd)")
+    p.add_argument("--self-calibration", action="store_true", help="estimate dx0, dy0 too")
+    p.add_argument("--orientation-out", help="write the resection as sargeo-orientation/1")
+    add_crs_arg(p)
+    add_prior_args(p)
+
+
+def run(args) -> int:
+    from sargeo.errors import InputError
+    from sargeo.geodesy import parse_crs, to_ecef
+    from sargeo.io.atomic import write_text
+    from sargeo.io.points_csv import read_ground_points, read_measurements
+    from sargeo.models import MODELS, SensorModel
+    from sargeo.resection import point_residuals, resect
+
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    for m in models:
+        if m not in MODELS:
+            raise InputError("--models", "model", "ids among " + ", ".join(MODELS), got=m)
+    crs = parse_crs(args.crs)
+    scene = load_scene(args.scene)
+    pts = read_ground_points(args.points)
+    meas = read_measurements(args.measurements).for_scene(scene.id)
+    index = {pid: k for k, pid in enumerate(pts.ids)}
+    keep = [k for k, pid in enumerate(meas.point_ids) if pid in index]
+    missing = len(meas.point_ids) - len(keep)
+    if missing:
+        log.warning("%d measurements name points not in %s; skipped", missing, args.points)
+    if not keep:
+        raise InputError(args.measurements, "point_id",
+                         f"measurements of scene '{scene.id}' naming points of {args.points}")
+    ids = [meas.point_ids[k] for k in keep]
+    xyz = pts.xyz[[index[i] for i in ids]]
+    ecef = to_ecef(xyz[:, 0], xyz[:, 1], xyz[:, 2], crs)
+    line, column = meas.line[keep], meas.column[keep]
+    report = {"scene": scene.id, "models": {}}
+    for m in models:
+        if m == "rcp" and scene.attitude is None:
+            log.warning("scene %s has no POS attitude: model rcp skipped", scene.id)
+            continue
+        report["models"][m] = point_residuals(SensorModel(scene, m), ids, ecef, line,
+                                              column).to_dict()
+    if args.resect:
+        sig = np.where(np.isfinite(meas.sigma_px[keep]), meas.sigma_px[keep], args.sigma_px)
+        res = resect(scene, args.model, ids, ecef, line, column, sig, priors_from(args),
+                     args.self_calibration)
+        if not res:
+            log.warning("resection did not converge in %d iterations", res.iterations)
+        report["resection"] = _resection_dict(args.model, res)
+        if args.orientation_out:
+            from sargeo.io.orientation_json import write_orientation
+            write_orientation(args.orientation_out, _as_orientation(scene, args.model, res))
+    write_text(args.json, json.dumps(report, indent=1) + "\n")
+    for m, r in report["models"].items():
+        log.info("%-7s rms v_x %10.3f px   rms v_y %10.3f px", m, r["rms_x"] or float("nan"),
+                 r["rms_y"] or float("nan"))
+    if args.resect:
+        r = report["resection"]
+        log.info("resection (%s): rms v_x %.3f -> %.3f px, v_y %.3f -> %.3f px, sigma0 %.3f",
+                 args.model, r["before"]["rms_x"], r["after"]["rms_x"], r["before"]["rms_y"],
+                 r["after"]["rms_y"], r["sigma0"])
+    return 0
+
+
+def _coeffs(res):
+    out = {}
+    for name, v, s in zip(res.names, _values(res), res.sd):
+        scale = math.degrees(1.0) if name[0] in "fg" else 1.0
+        out[name] = {"value": v * scale, "sd": float(s) * scale}
+    return out
+
+
+def _values(res):
+    c = res.correction
+    table = {"a0": c.a[0], "a1": c.a[1], "b0": c.b[0], "b1": c.b[1], "c0": c.c[0], "c1": c.c[1],
+             "f0": c.f[0], "f1": c.f[1], "g0": c.g[0], "g1": c.g[1], "vE": c.v_mps[0],
+             "vN": c.v_mps[1], "vU": c.v_mps[2], "dx0": c.dx0_px, "dy0": c.dy0_px}
+    return [float(table[n]) for n in res.names]
+
+
+def _resection_dict(model, res):
+    return {"model": model, "converged": res.converged, "iterations": res.iterations,
+            "sigma0": res.sigma0, "coefficients": _coeffs(res),
+            "units": "a,b,c: m and m/s; f,g: deg and deg/s; v: m/s; dx0,dy0: px",
+            "before": res.before.to_dict(), "after": res.after.to_dict()}
+
+
+def _as_orientation(scene, model, res):
+    from sargeo.orientation import Calibration, GroupCorrection, Orientation
+    c = res.correction
+    sd = dict(zip(res.names, res.sd))
+    grp = GroupCorrection(scenes=(scene.id,), t_ref_s=c.t_ref_s, a_m=c.a, b_m=c.b, c_m=c.c,
+                          f_rad=c.f, g_rad=c.g,
+                          v_mps=None if model in ("rcd", "rcp") else c.v_mps,
+                          sd={k: [float(sd.get(k + "0", 0.0)), float(sd.get(k + "1", 0.0))]
+                              for k in ("a", "b", "c")})
+    cal = {}
+    if "dx0" in sd:
+        cal[scene.sensor] = Calibration(c.dx0_px, c.dy0_px, float(sd["dx0"]), float(sd["dy0"]))
+    return Orientation(model, {scene.id: grp}, cal, {"sigma0": res.sigma0})

@@ -1,0 +1,72 @@
+"""Project points between ground and image.
+
+  sargeo project SCENE --to image --points ground.csv [--crs C] [--model M]
+                 [--orientation O] --out image.csv
+  sargeo project SCENE --to ground --points image.csv (--height H | --dem DEM)
+                 [--crs C] [--model M] [--orientation O] --out ground.csv
+
+A point without a solution keeps its row with empty values; the command warns with a count.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .common import add_crs_arg, add_model_args, load_orientation, load_scene, log
+
+
+def add_arguments(p):
+    p.add_argument("scene", metavar="SCENE", help="sargeo-scene/1 JSON or Sentinel-1 annotation")
+    p.add_argument("--to", required=True, choices=["image", "ground"])
+    p.add_argument("--points", required=True, help="input CSV")
+    p.add_argument("--out", required=True, help="output CSV")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--height", type=float, help="ellipsoidal height (m) for --to ground")
+    g.add_argument("--dem", help="DEM GeoTIFF (ellipsoidal heights) for --to ground")
+    p.add_argument("--geoid-offset-m", type=float, default=0.0,
+                   help="added to DEM heights (for a DEM of orthometric heights)")
+    add_crs_arg(p)
+    add_model_args(p)
+
+
+def run(args) -> int:
+    from sargeo.errors import InputError
+    from sargeo.geodesy import from_ecef, parse_crs, to_ecef
+    from sargeo.io.points_csv import read_ground_points, read_measurements, write_csv
+    from sargeo.models import STATUS_TEXT, make_model
+
+    crs = parse_crs(args.crs)
+    scene = load_scene(args.scene)
+    model = make_model(scene, args.model, load_orientation(args.orientation))
+    if args.to == "image":
+        pts = read_ground_points(args.points)
+        ecef = to_ecef(pts.xyz[:, 0], pts.xyz[:, 1], pts.xyz[:, 2], crs)
+        proj = model.ground_to_image(ecef)
+        write_csv(args.out, ["id", "line", "column"],
+                  [(i, li, c) for i, li, c in zip(pts.ids, proj.line, proj.column)])
+        for code in np.unique(proj.status[~proj.valid]):
+            log.warning("%d of %d points have no image position: %s", np.sum(proj.status == code),
+                        len(pts.ids), STATUS_TEXT[int(code)])
+        inside = proj.valid & (proj.line >= -0.5) & (proj.line <= scene.image.lines - 0.5) & (
+            proj.column >= -0.5) & (proj.column <= scene.image.columns - 0.5)
+        if np.sum(proj.valid & ~inside):
+            log.warning("%d points project outside the image extent", np.sum(proj.valid & ~inside))
+        return 0
+    if args.height is None and args.dem is None:
+        raise InputError("--to ground", "--height/--dem", "one of --height H or --dem DEM")
+    meas = read_measurements(args.points).for_scene(scene.id)
+    if not meas.point_ids:
+        raise InputError(args.points, "scene_id", f"rows of scene '{scene.id}'")
+    dem = None
+    if args.dem:
+        from sargeo.io.raster import read_dem
+        dem = read_dem(args.dem, geoid_offset_m=args.geoid_offset_m)
+    from sargeo.projection import image_to_ground
+    sol = image_to_ground(model, meas.line, meas.column, height=args.height, dem=dem)
+    x, y, z = from_ecef(sol.ecef, crs)
+    write_csv(args.out, ["id", "x", "y", "z"],
+              [(i, a, b, c) for i, a, b, c in zip(meas.point_ids, x, y, z)])
+    if np.sum(~sol.converged):
+        log.warning("%d of %d points have no ground solution", np.sum(~sol.converged),
+                    len(meas.point_ids))
+    return 0
