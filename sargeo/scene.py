@@ -101,6 +101,18 @@ class GroundRangeRecord:
             object.__setattr__(self, name, a)
 
 
+def _ground_to_slant(rec: GroundRangeRecord, g: np.ndarray) -> np.ndarray:
+    """Slant range of ground range ``g``: ``grsr`` gives the start, then Newton steps make it
+    the exact inverse of ``srgr``. ESA's two polynomials disagree by up to ~1 cm on the GRD
+    fixture; inverting one of them keeps ground -> image -> ground exact."""
+    P = np.polynomial.polynomial
+    r = P.polyval(g - rec.gr0_m, rec.grsr)
+    dsr = P.polyder(rec.srgr)
+    for _ in range(3):
+        r = r - (P.polyval(r - rec.sr0_m, rec.srgr) - g) / P.polyval(r - rec.sr0_m, dsr)
+    return r
+
+
 @dataclass(frozen=True)
 class Burst:
     """A TOPS burst: ``lines`` image lines from ``first_line``, the first at
@@ -236,8 +248,7 @@ class ImageGrid:
             return self.near_range_m + column * self.range_pixel_m
         shape = np.broadcast_shapes(column.shape, np.shape(t))
         g = np.broadcast_to(column * self.ground_pixel_m, shape)
-        return self._per_record(t, shape, lambda r, sel: np.polynomial.polynomial.polyval(
-            g[sel] - r.gr0_m, r.grsr))
+        return self._per_record(t, shape, lambda r, sel: _ground_to_slant(r, g[sel]))
 
     def range_to_column(self, range_m, t=None) -> np.ndarray:
         """Column of slant range ``range_m``; ``t`` (s) selects the GRD record."""

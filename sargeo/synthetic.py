@@ -80,15 +80,18 @@ def airborne_scene(scene_id="AIR-01", lat_deg=34.45, lon_deg=113.03, height_m=30
 def spaceborne_scene(scene_id="SAT-01", doppler_hz=(0.0,), look_side="right", lines=20000,
                      columns=15000, near_range_m=850e3, range_pixel_m=2.33,
                      line_interval_s=5.2e-4, wavelength_m=0.0555, bistatic=False,
-                     u0_deg=40.0) -> Scene:
+                     u0_deg=40.0, attitude_deg=None) -> Scene:
     """A C-band LEO stripmap scene on an Earth-rotating circular orbit, state vectors every
     10 s, like Sentinel-1's annotation."""
     t = np.arange(-60.0, 60.0 + lines * line_interval_s + 1e-9, 10.0)
     pos, vel = orbit_track(t, u0_deg=u0_deg)
     ref = near_range_m + 0.5 * columns * range_pixel_m if bistatic else None
+    att = None
+    if attitude_deg is not None:
+        att = Attitude.constant(np.radians(attitude_deg[0]), np.radians(attitude_deg[1]))
     return Scene(id=scene_id, sensor="SAT", epoch="2021-04-01T15:28:55Z",
                  radar=Radar(wavelength_m, look_side),
                  image=ImageGrid(lines, columns, 0.0, line_interval_s, near_range_m,
                                  range_pixel_m, 5.0, bistatic_reference_range_m=ref),
                  doppler=Doppler(near_range_m, np.asarray(doppler_hz, dtype=float)),
-                 trajectory=Trajectory(t, pos, vel))
+                 trajectory=Trajectory(t, pos, vel), attitude=att)
