@@ -35,7 +35,10 @@ class Dem:
     def sample(self, x, y) -> np.ndarray:
         """Bilinear height at map coordinates of the DEM's CRS."""
         inv = ~self.transform
-        col, row = inv * (np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        a, b, c, d, e, f = inv.a, inv.b, inv.c, inv.d, inv.e, inv.f
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        col, row = a * x + b * y + c, d * x + e * y + f
         # corner-based (col, row) -> pixel-centre based indices
         c = np.asarray(col) - 0.5
         r = np.asarray(row) - 0.5

@@ -1,0 +1,176 @@
+"""Layer 6: the command line: outputs, round trips through files, exit codes and messages."""
+
+import csv
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from sargeo_cli.main import main
+
+from .conftest import ROOT, s1_annotations
+
+SAMPLE = ROOT / "sample_data"
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def read_rows(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_orient_sample_reports_table1_models_and_resection(tmp_path, capsys):
+    rep = tmp_path / "r.json"
+    ori = tmp_path / "o.json"
+    code, _, err = run(capsys, "orient", SAMPLE / "scene.json", "--points", SAMPLE / "gcps.csv",
+                       "--measurements", SAMPLE / "measurements.csv", "--resect",
+                       "--self-calibration", "--json", rep, "--orientation-out", ori)
+    assert code == 0, err
+    d = json.loads(rep.read_text())
+    assert set(d["models"]) == {"leberl", "rd", "rcp", "rcd"}
+    for a, b in zip(d["models"]["rd"]["points"], d["models"]["rcd"]["points"]):
+        assert abs(a["v_x"] - b["v_x"]) < 1e-6
+    assert d["models"]["leberl"]["rms_x"] > 100 * d["models"]["rd"]["rms_x"] / 10
+    r = d["resection"]
+    assert r["converged"]
+    # the simulated measurement noise is 0.5 px: the adjusted residuals are at that level
+    assert r["after"]["rms_x"] < 1.5 and r["after"]["rms_y"] < 1.5
+    assert r["before"]["rms_y"] > 4.0
+    o = json.loads(ori.read_text())
+    assert o["format"] == "sargeo-orientation/1" and "E1-03" in o["groups"]
+    # the estimated orientation, applied by project, moves the GCPs onto their measurements
+    img = tmp_path / "img.csv"
+    code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "image", "--points",
+                       SAMPLE / "gcps.csv", "--orientation", ori, "--out", img)
+    assert code == 0, err
+    meas = {m["point_id"]: m for m in read_rows(SAMPLE / "measurements.csv")}
+    dl = [float(p["line"]) - float(meas[p["id"]]["line"]) for p in read_rows(img)]
+    dc = [float(p["column"]) - float(meas[p["id"]]["column"]) for p in read_rows(img)]
+    assert np.sqrt(np.mean(np.square(dl))) < 1.5 and np.sqrt(np.mean(np.square(dc))) < 1.5
+
+
+def _write_plane_dem(path, crs="EPSG:32649"):
+    import rasterio
+    from rasterio.transform import from_origin
+    from sargeo.geodesy import from_ecef, to_ecef
+    x0, y0 = from_ecef(to_ecef([113.06], [34.47], [0.0]), crs)[:2]
+    tr = from_origin(float(x0[0]) - 20000, float(y0[0]) + 20000, 25.0, 25.0)
+    cols, rows = np.meshgrid(np.arange(1600), np.arange(1600))
+    h = 300.0 + 0.004 * cols * 25.0 - 0.002 * rows * 25.0
+    with rasterio.open(path, "w", driver="GTiff", width=1600, height=1600, count=1,
+                       dtype="float64", crs=crs, transform=tr) as ds:
+        ds.write(h[None])
+    return tr
+
+
+def test_project_round_trip_through_files_on_a_dem(tmp_path, capsys):
+    from sargeo.io.raster import read_dem
+    dem_path = tmp_path / "dem.tif"
+    _write_plane_dem(dem_path)
+    dem = read_dem(dem_path)
+    rng = np.random.default_rng(3)
+    # image points -> ground on the DEM -> image again
+    img = tmp_path / "img.csv"
+    with open(img, "w") as fh:
+        fh.write("id,line,column\n")
+        for k in range(40):
+            fh.write(f"Q{k},{rng.uniform(0, 15999)},{rng.uniform(2000, 19999)}\n")
+        fh.write("NEAR,100.0,1.0\n")  # closer than the terrain is below: no solution
+    gnd = tmp_path / "gnd.csv"
+    code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "ground", "--points",
+                       img, "--dem", dem_path, "--out", gnd)
+    assert code == 0, err
+    assert "1 of 41 points have no ground solution" in err
+    rows = read_rows(gnd)
+    assert rows[-1]["id"] == "NEAR" and rows[-1]["x"] == ""
+    ok = rows[:-1]
+    lon = np.array([float(r["x"]) for r in ok])
+    lat = np.array([float(r["y"]) for r in ok])
+    h = np.array([float(r["z"]) for r in ok])
+    assert np.abs(dem.sample_geodetic(lon, lat) - h).max() < 1e-3
+    gcsv = tmp_path / "g.csv"
+    with open(gcsv, "w") as fh:
+        fh.write("id,x,y,z\n")
+        for r in ok:
+            fh.write(f"{r['id']},{r['x']},{r['y']},{r['z']}\n")
+    back = tmp_path / "back.csv"
+    code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "image", "--points",
+                       gcsv, "--out", back)
+    assert code == 0, err
+    src = {r["id"]: r for r in read_rows(img)}
+    for r in read_rows(back):
+        assert abs(float(r["line"]) - float(src[r["id"]]["line"])) < 1e-5
+        assert abs(float(r["column"]) - float(src[r["id"]]["column"])) < 1e-5
+
+
+def test_project_keeps_rows_without_solution(tmp_path, capsys):
+    pts = tmp_path / "p.csv"
+    pts.write_text("id,x,y,z\nA,113.05,34.45,300\nFAR,10.0,50.0,100\n")
+    out = tmp_path / "o.csv"
+    code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "image", "--points",
+                       pts, "--out", out)
+    assert code == 0
+    rows = read_rows(out)
+    assert [r["id"] for r in rows] == ["A", "FAR"]
+    assert rows[1]["line"] == "" and rows[0]["line"] != ""
+    assert "1 of 2 points have no image position" in err
+
+
+@pytest.mark.skipif(not s1_annotations(), reason="Sentinel-1 fixtures not found")
+def test_project_accepts_sentinel1_annotation(tmp_path, capsys):
+    from sargeo.io.sentinel1 import read_geolocation_grid
+    f = s1_annotations()[1]
+    g = read_geolocation_grid(f)
+    pts = tmp_path / "p.csv"
+    with open(pts, "w") as fh:
+        fh.write("id,x,y,z\n")
+        for k in range(0, g.line.size, 50):
+            fh.write(f"G{k},{float(g.longitude_deg[k])!r},{float(g.latitude_deg[k])!r},"
+                     f"{float(g.height_m[k])!r}\n")
+    out = tmp_path / "o.csv"
+    code, _, err = run(capsys, "project", f, "--to", "image", "--points", pts, "--model", "rd",
+                       "--out", out)
+    assert code == 0, err
+    for r in read_rows(out):
+        k = int(r["id"][1:])
+        assert abs(float(r["line"]) - g.line[k]) < 0.01
+        assert abs(float(r["column"]) - g.pixel[k]) < 0.01
+
+
+@pytest.mark.parametrize("case, expect", [
+    ("missing-scene", "nope.json"),
+    ("unknown-key", "image.colour"),
+    ("bad-crs", "--crs"),
+    ("bad-number", "row 3, column 'y'"),
+    ("bad-model-list", "--models"),
+])
+def test_bad_input_exit_2_with_one_clear_line(tmp_path, capsys, case, expect):
+    scene = tmp_path / "scene.json"
+    shutil.copy(SAMPLE / "scene.json", scene)
+    pts = tmp_path / "p.csv"
+    pts.write_text("id,x,y,z\nA,113.05,34.45,300\nB,113.05,north,300\n"
+                   if case == "bad-number" else "id,x,y,z\nA,113.05,34.45,300\n")
+    out = tmp_path / "out.csv"
+    args = ["project", scene, "--to", "image", "--points", pts, "--out", out]
+    if case == "missing-scene":
+        args[1] = tmp_path / "nope.json"
+    elif case == "unknown-key":
+        d = json.loads(scene.read_text())
+        d["image"]["colour"] = "grey"
+        scene.write_text(json.dumps(d))
+    elif case == "bad-crs":
+        args += ["--crs", "EPSG:99999999"]
+    elif case == "bad-model-list":
+        args = ["orient", scene, "--points", pts, "--measurements", SAMPLE / "measurements.csv",
+                "--models", "rd,xyz", "--json", out]
+    code, _, err = run(capsys, *args)
+    assert code == 2
+    lines = [ln for ln in err.strip().splitlines() if ln]
+    assert len(lines) == 1 and expect in lines[0] and "Traceback" not in err
+    assert not out.exists()
