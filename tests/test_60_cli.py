@@ -149,6 +149,8 @@ def test_project_accepts_sentinel1_annotation(tmp_path, capsys):
     ("bad-crs", "--crs"),
     ("bad-number", "row 3, column 'y'"),
     ("bad-model-list", "--models"),
+    ("bad-orientation", "groups.E1-03.f_dg"),
+    ("nan-in-scene", "doppler.coefficients_hz[0]"),
 ])
 def test_bad_input_exit_2_with_one_clear_line(tmp_path, capsys, case, expect):
     scene = tmp_path / "scene.json"
@@ -166,6 +168,14 @@ def test_bad_input_exit_2_with_one_clear_line(tmp_path, capsys, case, expect):
         scene.write_text(json.dumps(d))
     elif case == "bad-crs":
         args += ["--crs", "EPSG:99999999"]
+    elif case == "bad-orientation":
+        o = tmp_path / "o.json"
+        o.write_text(json.dumps({"format": "sargeo-orientation/1", "model": "rcd", "groups": {
+            "E1-03": {"scenes": ["E1-03"], "t_ref_s": 20.0, "f_dg": [0.1, 0.0]}}}))
+        args += ["--orientation", o]
+    elif case == "nan-in-scene":
+        scene.write_text(scene.read_text().replace('"coefficients_hz": [\n   -322.0',
+                                                   '"coefficients_hz": [\n   NaN'))
     elif case == "bad-model-list":
         args = ["orient", scene, "--points", pts, "--measurements", SAMPLE / "measurements.csv",
                 "--models", "rd,xyz", "--json", out]
