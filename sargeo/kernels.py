@@ -225,9 +225,11 @@ def state_into(buf, tr, prm, att_t, att_p, att_y, t):
     yz = zx * xy - zy * xx
     phi = prm[P_F] + prm[P_F + 1] * tau + _interp(att_t, att_p, t)
     kap = prm[P_F + 2] + prm[P_F + 3] * tau + _interp(att_t, att_y, t)
-    b0 = math.cos(phi) * math.cos(kap)
-    b1 = math.sin(kap)
-    b2 = -math.sin(phi) * math.cos(kap)
+    cp, sp = math.cos(phi), math.sin(phi)
+    ck, sk = math.cos(kap), math.sin(kap)
+    b0 = cp * ck
+    b1 = sk
+    b2 = -sp * ck
     buf[6] = xx * b0 + yx * b1 + zx * b2
     buf[7] = xy * b0 + yy * b1 + zy * b2
     buf[8] = xz * b0 + yz * b1 + zz * b2
@@ -247,9 +249,9 @@ def state_into(buf, tr, prm, att_t, att_p, att_y, t):
     dyz = dzx * xy - dzy * xx + zx * dxy - zy * dxx
     dphi = prm[P_F + 1] + _slope(att_t, att_p, t)
     dkap = prm[P_F + 3] + _slope(att_t, att_y, t)
-    db0 = -math.sin(phi) * math.cos(kap) * dphi - math.cos(phi) * math.sin(kap) * dkap
-    db1 = math.cos(kap) * dkap
-    db2 = -math.cos(phi) * math.cos(kap) * dphi + math.sin(phi) * math.sin(kap) * dkap
+    db0 = -sp * ck * dphi - cp * sk * dkap
+    db1 = ck * dkap
+    db2 = -cp * ck * dphi + sp * sk * dkap
     buf[9] = dxx * b0 + dyx * b1 + dzx * b2 + xx * db0 + yx * db1 + zx * db2
     buf[10] = dxy * b0 + dyy * b1 + dzy * b2 + xy * db0 + yy * db1 + zy * db2
     buf[11] = dxz * b0 + dyz * b1 + dzz * b2 + xz * db0 + yz * db1 + zz * db2
