@@ -469,7 +469,7 @@ def trajectory_tables(times, positions, velocities, order: int = 8):
     tt = np.ascontiguousarray(times, dtype=float)
     n = tt.size
     m = min(order, n)
-    wstart, _ = lagrange_windows(tt, order)
+    wstart = lagrange_windows(tt, order)
     y = np.concatenate([np.asarray(positions, float), np.asarray(velocities, float)], axis=1)
     tmid = 0.5 * (tt[:-1] + tt[1:])
     h = tt[1:] - tt[:-1]
@@ -491,24 +491,14 @@ def trajectory_tables(times, positions, velocities, order: int = 8):
             np.ascontiguousarray(base), np.ascontiguousarray(coef))
 
 
-def lagrange_windows(times: np.ndarray, order: int = 8):
-    """Window starts per interval and inverse Lagrange denominators per window (SPEC 2).
-
-    For ``times[j] <= t < times[j+1]`` the samples ``j-3 .. j+4`` are used, shifted inwards at
-    the ends; fewer than ``order`` samples use all of them.
-    """
+def lagrange_windows(times: np.ndarray, order: int = 8) -> np.ndarray:
+    """First sample of the interpolation window of each interval (SPEC 2): for
+    ``times[j] <= t < times[j+1]`` the samples ``j-3 .. j+4``, shifted inwards at the ends;
+    fewer than ``order`` samples use all of them."""
     n = times.size
     m = min(order, n)
     j = np.arange(n - 1)
-    half = (m - 1) // 2
-    wstart = np.clip(j - half, 0, n - m).astype(np.int64)
-    starts = np.arange(n - m + 1)
-    idx = starts[:, None] + np.arange(m)[None, :]
-    tw = times[idx]
-    diff = tw[:, :, None] - tw[:, None, :]
-    diff[:, np.arange(m), np.arange(m)] = 1.0
-    invden = 1.0 / np.prod(diff, axis=2)
-    return wstart, invden
+    return np.clip(j - (m - 1) // 2, 0, n - m).astype(np.int64)
 
 
 @nb.njit(cache=True, parallel=True, nogil=True)

@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Mapping, Optional
 
-import numpy as np
 
 
 @dataclass(frozen=True)
@@ -105,6 +104,3 @@ def group_reference_time(scenes) -> float:
     t1 = max(s.image.last_line_time_s for s in scenes)
     return 0.5 * (t0 + t1)
 
-
-def as_array(values) -> np.ndarray:
-    return np.asarray(values, dtype=float)

@@ -13,7 +13,6 @@ normal, the gradient of the geodetic height).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -72,12 +71,6 @@ def image_to_ground(model: SensorModel, line, column, height=None, dem=None,
     cosg = (rho_s ** 2 + rng ** 2 - rho_p ** 2) / (2.0 * rho_s * rng)
     theta0 = np.arccos(np.clip(cosg / np.maximum(cosb, 1e-12), -1.0, 1.0))
     theta0 = np.where(np.isfinite(theta0), np.clip(theta0, 1e-3, np.pi / 2 - 1e-3), np.nan)
-
-    def target(p, idx):
-        if dem is None:
-            return h0[idx], None
-        g = geodetic(p)
-        return dem.sample_geodetic(np.degrees(g[:, 1]), np.degrees(g[:, 0])), g
 
     def fun(theta, idx):
         p, dp = point(theta, idx)

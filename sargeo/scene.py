@@ -197,7 +197,7 @@ class ImageGrid:
         if self.bursts is None:
             return self.first_line_time_s + line * self.line_interval_s
         first, t0, _ = self._burst_arrays()
-        b = np.clip(np.searchsorted(first, np.floor(line + 0.0), side="right") - 1,
+        b = np.clip(np.searchsorted(first, np.floor(line), side="right") - 1,
                     0, len(first) - 1)
         return t0[b] + (line - first[b]) * self.line_interval_s
 
