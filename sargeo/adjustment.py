@@ -1,0 +1,480 @@
+"""Block adjustment of SAR scenes (paper Eq. 16-18, SPEC section 6).
+
+Unknowns: per orientation group the Eq. 16 coefficients (10 for ``rcd``/``rcp``, 9 for ``rd``
+with its velocity offset), per calibration group (dx0, dy0) with self-calibration, and three
+ECEF coordinates per point. Observations: image measurements (SPEC 5 residuals), ground control
+(published coordinates with east/north/up sigmas), and pseudo-observations of every coefficient
+as 0 (POS, Eq. 17 P_t; calibration, Eq. 18 P_s).
+
+The solver is Gauss-Newton on the normal equations with the 3 x 3 point blocks eliminated by the
+Schur complement; the reduced system (orientation and calibration) is solved by Cholesky.
+Robustness: Huber reweighting, then iterated rejection of measurements whose normalized
+residual exceeds a threshold; every rejected measurement is reported with its residual.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+
+from .errors import InputError, SolverError
+from .geodesy import enu_basis, geodetic
+from .models import SensorModel, model_kind
+from .orientation import (Calibration, GroupCorrection, Orientation, SceneCorrection,
+                          group_reference_time)
+from .projection import image_to_ground
+from .resection import Priors
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class BlockProblem:
+    """Scenes, points and measurements of a block, as index arrays.
+
+    ``known_ecef`` (n_p, 3) holds the published coordinates (NaN for tie points) and
+    ``known_sigma_enu`` (n_p, 3) their east/north/up sigmas (m); ``control`` marks the points
+    whose coordinates enter as observations. ``meas_*`` are per measurement.
+    """
+
+    scenes: tuple
+    point_ids: tuple
+    known_ecef: np.ndarray
+    known_sigma_enu: np.ndarray
+    control: np.ndarray
+    meas_point: np.ndarray
+    meas_scene: np.ndarray
+    meas_line: np.ndarray
+    meas_column: np.ndarray
+    meas_sigma: np.ndarray
+
+
+@dataclass(frozen=True)
+class AdjustmentOptions:
+    model: str = "rcd"
+    self_calibration: bool = False
+    group_by: str = "scene"
+    priors: Priors = Priors()
+    max_iterations: int = 30
+    robust: bool = True
+    reject_threshold: float = 4.0
+    huber_k: float = 2.0
+    point_precision: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class AdjustmentResult:
+    """Adjusted orientation, points (ECEF), their ENU standard deviations, residuals (px),
+    rejection mask, statistics; falsy when the adjustment did not converge."""
+
+    orientation: Orientation
+    points_ecef: np.ndarray
+    point_sd_enu: Optional[np.ndarray]
+    v_x: np.ndarray
+    v_y: np.ndarray
+    rejected: np.ndarray
+    used_points: np.ndarray
+    sigma0: float
+    iterations: int
+    converged: bool
+    reason: str
+    statistics: dict = field(default_factory=dict)
+
+    def __bool__(self) -> bool:
+        return self.converged
+
+
+class _Layout:
+    """Parameter layout: groups, calibration groups and their column offsets."""
+
+    def __init__(self, problem: BlockProblem, opts: AdjustmentOptions):
+        self.kind = model_kind(opts.model)
+        self.nc = len(self.kind.orientation_names)
+        scenes = problem.scenes
+        names: dict = {}
+        for k, s in enumerate(scenes):
+            key = s.id if opts.group_by == "scene" else (s.strip or s.id)
+            names.setdefault(key, []).append(k)
+        self.group_names = list(names)
+        self.group_scenes = [names[g] for g in self.group_names]
+        self.scene_group = np.empty(len(scenes), dtype=int)
+        self.t_ref = np.empty(len(self.group_names))
+        for gi, members in enumerate(self.group_scenes):
+            self.scene_group[members] = gi
+            epochs = {scenes[k].epoch for k in members}
+            if len(epochs) > 1:
+                raise InputError(scenes[members[0]].source or scenes[members[0]].id, "epoch",
+                                 f"one epoch for all scenes of group '{self.group_names[gi]}'",
+                                 got=", ".join(sorted(epochs)))
+            self.t_ref[gi] = group_reference_time([scenes[k] for k in members])
+        self.scene_ids = [s.id for s in scenes]
+        self.sensors = sorted({s.sensor for s in scenes})
+        self.scene_cal = np.array([self.sensors.index(s.sensor) for s in scenes])
+        self.self_cal = opts.self_calibration
+        self.n_orient = self.nc * len(self.group_names)
+        self.n = self.n_orient + (2 * len(self.sensors) if self.self_cal else 0)
+        sd = opts.priors.orientation_sigmas(self.kind.attitude_params)
+        prior = np.tile(sd, len(self.group_names))
+        if self.self_cal:
+            prior = np.concatenate([prior, np.full(2 * len(self.sensors),
+                                                   opts.priors.cal_sigma_px)])
+        self.prior_sd = prior
+
+    def columns(self, scene: int) -> np.ndarray:
+        g = self.scene_group[scene]
+        cols = list(range(g * self.nc, (g + 1) * self.nc))
+        if self.self_cal:
+            c = self.n_orient + 2 * self.scene_cal[scene]
+            cols += [c, c + 1]
+        return np.array(cols)
+
+    def correction(self, x, scene: int) -> SceneCorrection:
+        g = self.scene_group[scene]
+        v = x[g * self.nc:(g + 1) * self.nc]
+        kw = dict(t_ref_s=float(self.t_ref[g]), a=(v[0], v[1]), b=(v[2], v[3]), c=(v[4], v[5]))
+        if self.kind.attitude_params:
+            kw.update(f=(v[6], v[7]), g=(v[8], v[9]))
+        else:
+            kw.update(v_mps=(v[6], v[7], v[8]))
+        if self.self_cal:
+            c = self.n_orient + 2 * self.scene_cal[scene]
+            kw.update(dx0_px=x[c], dy0_px=x[c + 1])
+        return SceneCorrection(**kw)
+
+
+def _ground_weight(known_ecef, sigma_enu):
+    """(n, 3, 3) ECEF weight matrices of published coordinates with ENU sigmas."""
+    g = geodetic(known_ecef)
+    r = enu_basis(g[:, 0], g[:, 1])  # rows e, n, u
+    w = 1.0 / np.asarray(sigma_enu) ** 2
+    return np.einsum("nki,nk,nkj->nij", r, w, r)
+
+
+class _Solver:
+    def __init__(self, problem: BlockProblem, opts: AdjustmentOptions, progress=None):
+        self.p = problem
+        self.o = opts
+        self.lay = _Layout(problem, opts)
+        self.progress = progress
+        n_p = len(problem.point_ids)
+        self.n_p = n_p
+        self.by_scene = [np.flatnonzero(problem.meas_scene == s)
+                         for s in range(len(problem.scenes))]
+        ctrl = problem.control
+        self.ctrl_idx = np.flatnonzero(ctrl)
+        self.wg = (_ground_weight(problem.known_ecef[ctrl], problem.known_sigma_enu[ctrl])
+                   if ctrl.any() else np.zeros((0, 3, 3)))
+
+    # -- one linearisation ----------------------------------------------------------------
+    def linearise(self, x, pts, active, weights):
+        """Whitened residuals and Jacobian blocks of the active measurements."""
+        p, lay = self.p, self.lay
+        m = p.meas_point.size
+        vx = np.full(m, np.nan)
+        vy = np.full(m, np.nan)
+        ncol = lay.nc + (2 if lay.self_cal else 0)
+        jo = np.zeros((m, 2, ncol))
+        jp = np.zeros((m, 2, 3))
+        cols = np.zeros((m, ncol), dtype=np.int64)
+        for s, idx in enumerate(self.by_scene):
+            idx = idx[active[idx]]
+            if idx.size == 0:
+                continue
+            model = SensorModel(p.scenes[s], lay.kind, lay.correction(x, s))
+            r = model.residuals(pts[p.meas_point[idx]], p.meas_line[idx], p.meas_column[idx],
+                                partials=True)
+            vx[idx], vy[idx] = r.v_x, r.v_y
+            jo[idx, :, :lay.nc] = r.d_orient
+            if lay.self_cal:
+                jo[idx, :, lay.nc:] = r.d_cal
+            jp[idx] = r.d_point
+            cols[idx] = lay.columns(s)
+        return vx, vy, jo, jp, cols
+
+    def cost(self, vx, vy, x, pts, active, weights):
+        w = weights[active] / self.p.meas_sigma[active] ** 2
+        c = np.sum(w * (vx[active] ** 2 + vy[active] ** 2))
+        c += np.sum((x / self.lay.prior_sd) ** 2)
+        if self.ctrl_idx.size:
+            d = pts[self.ctrl_idx] - self.p.known_ecef[self.ctrl_idx]
+            c += np.einsum("ni,nij,nj->", d, self.wg, d)
+        return float(c)
+
+    def normal_equations(self, x, pts, active, weights, lin):
+        vx, vy, jo, jp, cols = lin
+        p, lay = self.p, self.lay
+        a = np.flatnonzero(active)
+        w = np.sqrt(weights[a]) / p.meas_sigma[a]
+        r = np.stack([vx[a], vy[a]], 1) * w[:, None]              # (k, 2)
+        jo = jo[a] * w[:, None, None]
+        jp = jp[a] * w[:, None, None]
+        cols = cols[a]
+        k, ncol = cols.shape
+        rows = np.repeat(np.arange(2 * k), ncol)
+        jo_sp = sp.csr_matrix((jo.reshape(-1), (rows, np.repeat(cols, 2, axis=0).reshape(-1))),
+                              shape=(2 * k, lay.n))
+        pi = p.meas_point[a]
+        jp_sp = sp.csr_matrix((jp.reshape(-1), (np.repeat(np.arange(2 * k), 3),
+                                                (3 * pi[:, None, None] + np.arange(3)).repeat(
+                                                    2, axis=1).reshape(-1))),
+                              shape=(2 * k, 3 * self.n_p))
+        rf = r.reshape(-1)
+        pw = 1.0 / lay.prior_sd ** 2
+        u = (jo_sp.T @ jo_sp).toarray() + np.diag(pw)
+        go = jo_sp.T @ rf + pw * x
+        v = np.zeros((self.n_p, 3, 3))
+        np.add.at(v, pi, np.einsum("kri,krj->kij", jp, jp))
+        gp = np.zeros((self.n_p, 3))
+        np.add.at(gp, pi, np.einsum("kri,kr->ki", jp, r))
+        if self.ctrl_idx.size:
+            d = pts[self.ctrl_idx] - p.known_ecef[self.ctrl_idx]
+            v[self.ctrl_idx] += self.wg
+            gp[self.ctrl_idx] += np.einsum("nij,nj->ni", self.wg, d)
+        wmat = (jo_sp.T @ jp_sp).tocsr()
+        return u, go, v, gp, wmat
+
+    def solve_step(self, x, pts, active, weights, used, lam=0.0):
+        lin = self.linearise(x, pts, active, weights)
+        u, go, v, gp, wmat = self.normal_equations(x, pts, active, weights, lin)
+        if lam:
+            u = u + lam * np.diag(np.diag(u))
+            v = v + lam * v * np.eye(3)[None]
+        vinv = np.zeros_like(v)
+        vinv[used] = np.linalg.inv(v[used])
+        wvi = (wmat @ _block_diag(vinv)).tocsr()
+        s = u - (wvi @ wmat.T).toarray()
+        rhs = go - wvi @ gp.reshape(-1)
+        try:
+            cf = scipy.linalg.cho_factor(s, lower=False, check_finite=False)
+        except (np.linalg.LinAlgError, ValueError):
+            raise SolverError("the reduced normal equations are not positive definite "
+                              "(the block is not determined: add control or POS priors)") from None
+        dx = -scipy.linalg.cho_solve(cf, rhs, check_finite=False)
+        dp = -np.einsum("nij,nj->ni", vinv, gp + (wmat.T @ dx).reshape(-1, 3))
+        return dx, dp, lin, (cf, wvi, vinv)
+
+
+def _block_diag(blocks: np.ndarray) -> sp.csr_matrix:
+    n = blocks.shape[0]
+    rows = (3 * np.arange(n)[:, None, None] + np.arange(3)[None, :, None]).repeat(3, axis=2)
+    cols = (3 * np.arange(n)[:, None, None] + np.arange(3)[None, None, :]).repeat(3, axis=1)
+    return sp.csr_matrix((blocks.reshape(-1), (rows.reshape(-1), cols.reshape(-1))),
+                         shape=(3 * n, 3 * n))
+
+
+def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, height=None,
+                   iterations: int = 6) -> np.ndarray:
+    """Initial coordinates: published ones for known points; for the others one ray to a
+    height (mean of the known heights) refined by multi-image intersection with the POS
+    orientation."""
+    lay = _Layout(problem, opts)
+    x = np.zeros(lay.n) if x is None else x
+    pts = problem.known_ecef.copy()
+    unknown = ~np.isfinite(pts[:, 0])
+    if height is None:
+        kh = geodetic(problem.known_ecef[~unknown])[:, 2] if (~unknown).any() else np.array([0.0])
+        height = float(np.mean(kh))
+    first = {}
+    for k, pi in enumerate(problem.meas_point):
+        if unknown[pi] and pi not in first:
+            first[pi] = k
+    by_scene: dict = {}
+    for pi, k in first.items():
+        by_scene.setdefault(problem.meas_scene[k], []).append((pi, k))
+    for s, items in by_scene.items():
+        model = SensorModel(problem.scenes[s], lay.kind, lay.correction(x, s))
+        pis = np.array([i for i, _ in items])
+        ks = np.array([k for _, k in items])
+        g = image_to_ground(model, problem.meas_line[ks], problem.meas_column[ks], height=height)
+        pts[pis] = g.ecef
+    # refine unknown points with all their measurements, orientation fixed
+    solver = _Solver(problem, opts)
+    active = unknown[problem.meas_point] & np.isfinite(pts[problem.meas_point, 0])
+    for _ in range(iterations):
+        vx, vy, _, jp, _ = solver.linearise(x, pts, active, np.ones(active.size))
+        a = np.flatnonzero(active)
+        w = 1.0 / problem.meas_sigma[a]
+        r = np.stack([vx[a], vy[a]], 1) * w[:, None]
+        j = jp[a] * w[:, None, None]
+        v = np.zeros((len(pts), 3, 3))
+        g = np.zeros((len(pts), 3))
+        np.add.at(v, problem.meas_point[a], np.einsum("kri,krj->kij", j, j))
+        np.add.at(g, problem.meas_point[a], np.einsum("kri,kr->ki", j, r))
+        ok = unknown & (np.linalg.det(v) > 0) & np.isfinite(g).all(1)
+        pts[ok] -= np.linalg.solve(v[ok], g[ok][..., None])[..., 0]
+    return pts
+
+
+def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
+           progress: Optional[Callable] = None) -> AdjustmentResult:
+    """Adjust the block; ``progress(iteration, cost)`` is called after every iteration."""
+    p = problem
+    n_meas = p.meas_point.size
+    if n_meas == 0:
+        raise InputError("measurements", "(rows)", "at least one image measurement")
+    lay = _Layout(p, opts)
+    if not p.control.any() and not np.isfinite(opts.priors.pos_sigma_m):
+        raise SolverError("no ground control and no POS position prior: the block has no datum "
+                          "(give --control or a finite --pos-sigma-m)")
+    counts = np.bincount(p.meas_point, minlength=len(p.point_ids))
+    used = (counts >= 2) | (p.control & (counts >= 1))
+    unknown = ~np.isfinite(p.known_ecef[:, 0])
+    solver = _Solver(p, opts, progress)
+    pts = initial_points(p, opts)
+    used &= np.isfinite(pts[:, 0]) | ~unknown
+    active = used[p.meas_point].copy()
+    state = {"x": np.zeros(lay.n), "pts": pts, "weights": np.ones(n_meas), "it": 0,
+             "factors": None, "lin": None, "reason": ""}
+    rejected = np.zeros(n_meas, dtype=bool)
+
+    huber_iterations = 6
+
+    def gauss_newton(huber: bool) -> bool:
+        x, pts, weights = state["x"], state["pts"], state["weights"]
+        lam = 0.0
+        lin = solver.linearise(x, pts, active, weights)
+        cost = solver.cost(lin[0], lin[1], x, pts, active, weights)
+        for _ in range(opts.max_iterations):
+            state["it"] += 1
+            dx, dp, _, factors = solver.solve_step(x, pts, active, weights, used, lam)
+            x_new, pts_new = x + dx, pts + np.where(used[:, None], dp, 0.0)
+            lin_new = solver.linearise(x_new, pts_new, active, weights)
+            cost_new = solver.cost(lin_new[0], lin_new[1], x_new, pts_new, active, weights)
+            if not np.isfinite(cost_new) or cost_new > cost * (1 + 1e-9):
+                lam = max(lam * 10.0, 1e-4)  # Levenberg-Marquardt damping
+                if lam > 1e8:
+                    state["reason"] = "the cost does not decrease (diverging)"
+                    return False
+                continue
+            lam = lam / 10.0 if lam > 1e-6 else 0.0
+            small = (np.all(np.abs(dx) <= 1e-5 * lay.prior_sd)
+                     and np.max(np.abs(dp[used]), initial=0.0) < 1e-4)
+            small = small or abs(cost - cost_new) <= 1e-9 * cost
+            x, pts, lin, cost = x_new, pts_new, lin_new, cost_new
+            state.update(x=x, pts=pts, lin=lin, factors=factors)
+            if progress is not None:
+                progress(state["it"], cost)
+            if huber:
+                u = np.hypot(lin[0], lin[1]) / p.meas_sigma / math.sqrt(2.0)
+                s0 = 1.4826 * np.median(u[active]) if active.any() else 1.0
+                lim = opts.huber_k * max(s0, 1e-9)
+                weights = np.where(active & (u > lim), lim / np.maximum(u, 1e-300), 1.0)
+                state["weights"] = weights
+                lin = solver.linearise(x, pts, active, weights)
+                cost = solver.cost(lin[0], lin[1], x, pts, active, weights)
+            if (small and lam == 0.0) or (huber and state["it"] >= huber_iterations):
+                return True
+        state["reason"] = f"no convergence in {opts.max_iterations} iterations"
+        return False
+
+    converged = True
+    if opts.robust:
+        converged = gauss_newton(huber=True)
+        state["weights"] = np.ones(n_meas)
+    converged = converged and gauss_newton(huber=False)
+    rounds = 0
+    while converged and opts.robust and rounds < 20:
+        vx, vy = state["lin"][0], state["lin"][1]
+        comp = np.concatenate([vx[active], vy[active]]) / np.tile(p.meas_sigma[active], 2)
+        s0r = max(1.4826 * np.median(np.abs(comp)), 1e-12)
+        norm = np.maximum(np.abs(vx), np.abs(vy)) / p.meas_sigma / s0r
+        bad = np.flatnonzero(active & (norm > opts.reject_threshold))
+        if bad.size == 0:
+            break
+        rounds += 1
+        # the worst measurement of each point goes: a blunder spreads into the point's rays
+        seen = set()
+        for k in bad[np.argsort(-norm[bad])]:
+            if p.meas_point[k] not in seen:
+                seen.add(p.meas_point[k])
+                rejected[k] = True
+                active[k] = False
+        cnt = np.bincount(p.meas_point[active], minlength=len(p.point_ids))
+        used &= (cnt >= 2) | (p.control & (cnt >= 1))
+        active &= used[p.meas_point]
+        converged = gauss_newton(huber=False)
+    x, pts, lin = state["x"], state["pts"], state["lin"]
+    it_total, reason = state["it"], state["reason"]
+    # the precision comes from the undamped normal equations at the solution
+    factors = solver.solve_step(x, pts, active, np.ones(n_meas), used, 0.0)[3]
+    # statistics and precisions
+    vx, vy = lin[0], lin[1]
+    n_obs_img = 2 * int(active.sum())
+    n_ctrl = 3 * len(solver.ctrl_idx)
+    n_unk = lay.n + 3 * int(used.sum())
+    redundancy = n_obs_img + n_ctrl + lay.n - n_unk
+    vtpv = float(np.nansum(((vx ** 2 + vy ** 2) / p.meas_sigma ** 2)[active]))
+    vtpv += float(np.sum((x / lay.prior_sd) ** 2))
+    if solver.ctrl_idx.size:
+        d = pts[solver.ctrl_idx] - p.known_ecef[solver.ctrl_idx]
+        vtpv += float(np.einsum("ni,nij,nj->", d, solver.wg, d))
+    sigma0 = math.sqrt(vtpv / max(redundancy, 1))
+    cf, wvi, vinv = factors if factors is not None else (None, None, None)
+    sd_x = np.full(lay.n, np.nan)
+    point_sd = None
+    if cf is not None:
+        sinv = scipy.linalg.cho_solve(cf, np.eye(lay.n), check_finite=False)
+        sd_x = sigma0 * np.sqrt(np.clip(np.diag(sinv), 0, None))
+        if opts.point_precision:
+            point_sd = _point_sd(sinv, wvi, vinv, pts, used, sigma0)
+    pts_out = np.where(used[:, None], pts, np.nan)
+    orientation = _orientation(lay, x, sd_x, opts, sigma0)
+    stats = {"observations": {"image": n_obs_img, "ground": n_ctrl, "pos": lay.n_orient,
+                              "calibration": lay.n - lay.n_orient},
+             "unknowns": n_unk, "redundancy": redundancy}
+    return AdjustmentResult(orientation, pts_out, point_sd, vx, vy, rejected, used, sigma0,
+                            it_total, converged, reason, stats)
+
+
+def _point_sd(sinv, wvi, vinv, pts, used, sigma0, chunk=3000):
+    n = pts.shape[0]
+    cov = vinv.copy()
+    for c0 in range(0, n, chunk):
+        c1 = min(n, c0 + chunk)
+        a = wvi[:, 3 * c0:3 * c1].toarray()
+        z = sinv @ a
+        for i in range(3):
+            for j in range(3):
+                cov[c0:c1, i, j] += np.einsum("kn,kn->n", a[:, i::3], z[:, j::3])
+    g = geodetic(np.where(used[:, None], pts, [[6378137.0, 0, 0]]))
+    r = enu_basis(g[:, 0], g[:, 1])
+    cenu = np.einsum("nai,nij,nbj->nab", r, cov, r)
+    sd = sigma0 * np.sqrt(np.clip(np.einsum("nii->ni", cenu), 0, None))
+    sd[~used] = np.nan
+    return sd
+
+
+def _orientation(lay: _Layout, x, sd, opts, sigma0) -> Orientation:
+    groups = {}
+    for gi, name in enumerate(lay.group_names):
+        v = x[gi * lay.nc:(gi + 1) * lay.nc]
+        s = sd[gi * lay.nc:(gi + 1) * lay.nc]
+        att = lay.kind.attitude_params
+        sdd = {"a_m": [s[0], s[1]], "b_m": [s[2], s[3]], "c_m": [s[4], s[5]]}
+        if att:
+            sdd.update(f_deg=[math.degrees(s[6]), math.degrees(s[7])],
+                       g_deg=[math.degrees(s[8]), math.degrees(s[9])])
+        else:
+            sdd.update(v_mps=[s[6], s[7], s[8]])
+        groups[name] = GroupCorrection(
+            scenes=tuple(lay_scene_ids(lay, gi)), t_ref_s=float(lay.t_ref[gi]),
+            a_m=(v[0], v[1]), b_m=(v[2], v[3]), c_m=(v[4], v[5]),
+            f_rad=(v[6], v[7]) if att else (0.0, 0.0), g_rad=(v[8], v[9]) if att else (0.0, 0.0),
+            v_mps=None if att else (v[6], v[7], v[8]),
+            sd={k: [float(t) for t in vals] for k, vals in sdd.items()})
+    cal = {}
+    if lay.self_cal:
+        for ci, name in enumerate(lay.sensors):
+            c = lay.n_orient + 2 * ci
+            cal[name] = Calibration(float(x[c]), float(x[c + 1]), float(sd[c]), float(sd[c + 1]))
+    return Orientation(opts.model, groups, cal, {"sigma0": sigma0})
+
+
+def lay_scene_ids(lay: _Layout, gi: int):
+    return [lay.scene_ids[k] for k in lay.group_scenes[gi]]

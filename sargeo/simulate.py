@@ -1,0 +1,367 @@
+"""Synthetic SAR blocks with their truth (``sargeo simulate``), physically motivated rather than
+a copy of the adjuster's model.
+
+Truth: every scene images the ground by the Range-Doppler definition along its *true*
+trajectory (a straight level flight with a small non-linear wobble) with the strip's true
+Doppler, plus an azimuth timing error and a range delay per sensor. What a user gets is the POS
+trajectory: the truth displaced by a position offset and drift per strip, a smaller offset per
+scene, and a velocity bias (the POS velocities do not know the wobble either). Image
+measurements carry Gaussian noise and, optionally, blunders.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, replace
+from typing import Optional
+
+import numpy as np
+
+from . import synthetic
+from .errors import InputError
+from .geodesy import enu_basis, from_ecef, geodetic, geodetic_to_ecef, to_ecef
+from .models import SensorModel
+from .orientation import SceneCorrection
+from .scene import Attitude, Doppler, ImageGrid, Radar, Scene, Trajectory
+
+UTC_EPOCH = np.datetime64("2012-05-20T02:00:00", "s")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Block layout and error model. Lengths in metres, angles in degrees."""
+
+    name: str
+    centre_lat_deg: float = 34.45
+    centre_lon_deg: float = 113.03
+    area_m: float = 13000.0
+    east_strips: int = 6
+    west_strips: int = 5
+    scenes_per_strip: int = 9
+    lines: int = 6000
+    columns: int = 19600
+    near_range_m: float = 2600.0
+    range_pixel_m: float = 0.25
+    azimuth_pixel_m: float = 0.31
+    speed_mps: float = 120.0
+    flight_height_m: float = 2900.0
+    wavelength_m: float = 0.03
+    dopplers_east_hz: tuple = (-322.0, -150.0, 60.0, 210.0, 400.0, -480.0)
+    dopplers_west_hz: tuple = (550.0, -60.0, 300.0, -250.0, 120.0)
+    terrain_m: tuple = (230.0, 440.0)
+    known_grid: int = 9
+    tie_points: int = 5000
+    dem_spacing_m: float = 20.0
+    # error model
+    sigma_px: float = 0.5
+    pos_offset_sigma_m: float = 2.0
+    pos_drift_sigma_mps: float = 0.01
+    scene_offset_sigma_m: float = 0.2
+    velocity_bias_sigma_mps: float = 0.005
+    wobble_m: float = 0.02
+    range_bias_px: float = 9.2
+    azimuth_bias_px: float = -0.4
+    gcp_sigma_m: tuple = (0.05, 0.05, 0.08)
+    blunder_fraction: float = 0.0
+    blunder_px: tuple = (15.0, 40.0)
+    sensor: str = "CASMSAR-X"
+
+
+PRESETS = {
+    "dengfeng": Preset("dengfeng"),
+    "small": Preset("small", area_m=3000.0, east_strips=2, west_strips=2, scenes_per_strip=3,
+                    lines=3500, columns=8000, dopplers_east_hz=(-322.0, 210.0),
+                    dopplers_west_hz=(450.0, -160.0), known_grid=5, tie_points=300),
+}
+
+
+def preset(name: str, **overrides) -> Preset:
+    try:
+        p = PRESETS[name]
+    except KeyError:
+        raise InputError("PRESET", "preset", "one of " + ", ".join(PRESETS), got=name) from None
+    return replace(p, **overrides) if overrides else p
+
+
+@dataclass(frozen=True, eq=False)
+class Block:
+    """A simulated block in memory: the user's scenes, the truth scenes and calibration, the DEM,
+    points and measurements."""
+
+    preset: Preset
+    seed: int
+    scenes: tuple
+    truth_scenes: tuple
+    truth_calibration: SceneCorrection
+    dem_heights: np.ndarray
+    dem_transform: object
+    dem_crs: str
+    point_ids: tuple
+    point_truth_ecef: np.ndarray
+    known: np.ndarray                     # mask: known points (GCP candidates / check points)
+    known_ecef: np.ndarray                # their published coordinates (truth + GCP noise)
+    meas_point: np.ndarray
+    meas_scene: np.ndarray
+    meas_line: np.ndarray
+    meas_column: np.ndarray
+    meas_blunder: np.ndarray
+    gcp_layouts: dict
+    errors: dict = field(default_factory=dict)
+
+
+def _terrain(rng, p: Preset, x, y):
+    """Hilly terrain: a few random sinusoids and hills, scaled into p.terrain_m."""
+    z = np.zeros_like(x)
+    for _ in range(6):
+        k = rng.uniform(2 * np.pi / 9000, 2 * np.pi / 2500, 2) * rng.choice([-1, 1], 2)
+        z += rng.uniform(0.5, 1.0) * np.sin(k[0] * x + k[1] * y + rng.uniform(0, 2 * np.pi))
+    for _ in range(8):
+        cx, cy = rng.uniform(-p.area_m / 2, p.area_m / 2, 2)
+        s = rng.uniform(600, 2000)
+        z += rng.uniform(0.5, 1.5) * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * s * s))
+    return z
+
+
+def _utm_epsg(lat, lon) -> str:
+    zone = int((lon + 180) // 6) + 1
+    return f"EPSG:{32600 + zone if lat >= 0 else 32700 + zone}"
+
+
+def simulate_block(p: Preset, seed: int = 0) -> Block:
+    """Simulate the block of preset ``p`` with random seed ``seed``."""
+    rng = np.random.default_rng(seed)
+    lat0, lon0 = math.radians(p.centre_lat_deg), math.radians(p.centre_lon_deg)
+    enu0 = enu_basis(lat0, lon0)
+    half = p.area_m / 2
+
+    # DEM in UTM: terrain defined on the centre's local east/north plane
+    crs = _utm_epsg(p.centre_lat_deg, p.centre_lon_deg)
+    cx, cy = [float(v[0]) for v in from_ecef(to_ecef([p.centre_lon_deg], [p.centre_lat_deg],
+                                                     [0.0]), crs)[:2]]
+    pad = 4000.0
+    n = int(round((p.area_m + 2 * pad) / p.dem_spacing_m))
+    x0 = math.floor((cx - half - pad) / p.dem_spacing_m) * p.dem_spacing_m
+    y1 = math.ceil((cy + half + pad) / p.dem_spacing_m) * p.dem_spacing_m
+    from rasterio.transform import from_origin
+    transform = from_origin(x0, y1, p.dem_spacing_m, p.dem_spacing_m)
+    gx = x0 + (np.arange(n) + 0.5) * p.dem_spacing_m
+    gy = y1 - (np.arange(n) + 0.5) * p.dem_spacing_m
+    mx, my = np.meshgrid(gx - cx, gy - cy)
+    z = _terrain(rng, p, mx, my)
+    inner = (np.abs(mx) <= half) & (np.abs(my) <= half)
+    lo, hi = z[inner].min(), z[inner].max()
+    dem = (p.terrain_m[0] + (z - lo) * (p.terrain_m[1] - p.terrain_m[0]) / (hi - lo))
+
+    from .io.raster import Dem
+    import pyproj
+    dem_obj = Dem(dem, transform, pyproj.CRS.from_user_input(crs))
+
+    def ground_ecef(e, nn):
+        """Points on the DEM at local east/north offsets from the centre."""
+        flat = geodetic_to_ecef(lat0, lon0, 0.0) + np.stack([e, nn, np.zeros_like(e)], -1) @ enu0
+        g = geodetic(flat)
+        h = dem_obj.sample_geodetic(np.degrees(g[:, 1]), np.degrees(g[:, 0]))
+        return geodetic_to_ecef(g[:, 0], g[:, 1], h)
+
+    # strips: east-flying strips look south (right), west-flying look north
+    h_above = p.flight_height_m - 0.5 * sum(p.terrain_m)
+    g_near = math.sqrt(max(p.near_range_m ** 2 - h_above ** 2, 0.0))
+    far = p.near_range_m + (p.columns - 1) * p.range_pixel_m
+    g_far = math.sqrt(far ** 2 - h_above ** 2)
+    y_east = np.linspace(-half + g_far, half + g_near, p.east_strips)
+    y_west = np.linspace(-half - g_near, half - g_far, p.west_strips)
+    length = p.lines * p.azimuth_pixel_m
+    step = (p.area_m - length) / max(p.scenes_per_strip - 1, 1)
+    ati = p.azimuth_pixel_m / p.speed_mps
+    margin_s = 7.0
+    lead = 1000.0  # metres of flight before the area
+
+    scenes, truths, errors = [], [], {"strips": {}, "scenes": {}}
+    strips = [("E", k + 1, y, 90.0, p.dopplers_east_hz[k % len(p.dopplers_east_hz)])
+              for k, y in enumerate(y_east)]
+    strips += [("W", k + 1, y, 270.0, p.dopplers_west_hz[k % len(p.dopplers_west_hz)])
+               for k, y in enumerate(y_west)]
+    for si, (d, k, y_track, heading, fd) in enumerate(strips):
+        strip = f"{d}{k}"
+        sign = 1.0 if d == "E" else -1.0
+        start_e = -sign * (half + lead)
+        start = geodetic_to_ecef(lat0, lon0, 0.0) + np.array([start_e, y_track, 0.0]) @ enu0
+        gs = geodetic(start)[0]
+        epoch = UTC_EPOCH + np.timedelta64(600 * si, "s")
+        strip_offset = rng.normal(0, p.pos_offset_sigma_m, 3)
+        strip_drift = rng.normal(0, p.pos_drift_sigma_mps, 3)
+        vel_bias = rng.normal(0, p.velocity_bias_sigma_mps, 3)
+        t_strip_mid = (lead + half) / p.speed_mps
+        errors["strips"][strip] = {"doppler_hz": fd, "position_offset_enu_m": strip_offset.tolist(),
+                                   "position_drift_enu_mps": strip_drift.tolist(),
+                                   "velocity_bias_enu_mps": vel_bias.tolist(),
+                                   "t_mid_s": t_strip_mid}
+        sinb = p.wavelength_m * fd / (2 * p.speed_mps)
+        mid_r = 0.5 * (p.near_range_m + far)
+        yaw = -math.atan(mid_r * sinb / math.sqrt(mid_r ** 2 - h_above ** 2))
+        for j in range(p.scenes_per_strip):
+            sid = f"{strip}-{j + 1:02d}"
+            along = lead + j * step  # metres from the strip start to the first line
+            t0 = along / p.speed_mps
+            t1 = t0 + (p.lines - 1) * ati
+            times = np.arange(math.floor((t0 - margin_s) * 10) / 10, t1 + margin_s, 0.1)
+            tpos, tvel = synthetic.airborne_track(
+                math.degrees(gs[0]), math.degrees(gs[1]), p.flight_height_m, heading,
+                p.speed_mps, times, wobble_m=(p.wobble_m, 0.7 * p.wobble_m),
+                wobble_period_s=23.0 + 3 * si)
+            scene_offset = rng.normal(0, p.scene_offset_sigma_m, 3)
+            tau = times[:, None] - t_strip_mid
+            delta_enu = strip_offset + scene_offset + strip_drift * tau
+            # truth = POS + delta (SPEC 6 sign): the POS positions are the truth minus delta
+            ppos = tpos - delta_enu @ enu0
+            pvel = tvel - (strip_drift + vel_bias) @ enu0
+            # POS velocities know no wobble: use the nominal straight-line velocity
+            _, nominal_v = synthetic.airborne_track(math.degrees(gs[0]), math.degrees(gs[1]),
+                                                    p.flight_height_m, heading, p.speed_mps,
+                                                    times)
+            pvel = nominal_v - (strip_drift + vel_bias) @ enu0
+            errors["scenes"][sid] = {"position_offset_enu_m": scene_offset.tolist()}
+            image = ImageGrid(p.lines, p.columns, t0, ati, p.near_range_m, p.range_pixel_m,
+                              p.azimuth_pixel_m)
+            common = dict(id=sid, sensor=p.sensor, epoch=str(epoch) + "Z",
+                          radar=Radar(p.wavelength_m, "right"), image=image,
+                          doppler=Doppler(p.near_range_m, np.array([fd])), strip=strip)
+            att = Attitude.constant(math.radians(rng.normal(0, 0.05)),
+                                    yaw + math.radians(rng.normal(0, 0.05)))
+            scenes.append(Scene(trajectory=Trajectory(times, ppos, pvel), attitude=att, **common))
+            truths.append(Scene(trajectory=Trajectory(times, tpos, tvel), attitude=att, **common))
+
+    # points: a known grid (GCP candidates and check points) and random tie points
+    kg = p.known_grid
+    ke, kn = np.meshgrid(np.linspace(-0.92 * half, 0.92 * half, kg),
+                         np.linspace(0.92 * half, -0.92 * half, kg))
+    te = rng.uniform(-half, half, p.tie_points)
+    tn = rng.uniform(-half, half, p.tie_points)
+    e = np.concatenate([ke.ravel(), te])
+    nn = np.concatenate([kn.ravel(), tn])
+    truth_ecef = ground_ecef(e, nn)
+    ids = tuple([f"K{k + 1:03d}" for k in range(kg * kg)] + [f"T{k + 1:05d}" for k in
+                                                             range(p.tie_points)])
+    known = np.zeros(len(ids), dtype=bool)
+    known[:kg * kg] = True
+    # published coordinates of known points carry the survey noise
+    g = geodetic(truth_ecef[known])
+    enu = enu_basis(g[:, 0], g[:, 1])
+    noise = rng.normal(0, 1, (known.sum(), 3)) * np.asarray(p.gcp_sigma_m)
+    known_ecef = truth_ecef[known] + np.einsum("nj,njk->nk", noise, enu)
+
+    cal = SceneCorrection(dx0_px=p.azimuth_bias_px, dy0_px=p.range_bias_px)
+    mp, ms, ml, mc = [], [], [], []
+    for k, sc in enumerate(truths):
+        model = SensorModel(sc, "rd", cal.replace(
+            t_ref_s=0.5 * (sc.image.first_line_time_s + sc.image.last_line_time_s)))
+        proj = model.ground_to_image(truth_ecef)
+        inside = proj.valid & (proj.line >= 0) & (proj.line <= p.lines - 1) & (
+            proj.column >= 0) & (proj.column <= p.columns - 1)
+        idx = np.flatnonzero(inside)
+        mp.append(idx)
+        ms.append(np.full(idx.size, k))
+        ml.append(proj.line[idx])
+        mc.append(proj.column[idx])
+    mp, ms = np.concatenate(mp), np.concatenate(ms)
+    ml, mc = np.concatenate(ml), np.concatenate(mc)
+    # tie points seen by fewer than two scenes cannot be intersected: not measured
+    seen = np.bincount(mp, minlength=len(ids))
+    keep = known[mp] | (seen[mp] >= 2)
+    mp, ms, ml, mc = mp[keep], ms[keep], ml[keep], mc[keep]
+    ml = ml + rng.normal(0, p.sigma_px, mp.size)
+    mc = mc + rng.normal(0, p.sigma_px, mp.size)
+    blunder = rng.random(mp.size) < p.blunder_fraction
+    nb_ = int(blunder.sum())
+    if nb_:
+        mag = rng.uniform(*p.blunder_px, nb_)
+        ang = rng.uniform(0, 2 * np.pi, nb_)
+        ml[blunder] += mag * np.cos(ang)
+        mc[blunder] += mag * np.sin(ang)
+
+    def pick(rows, cols):
+        return [ids[r * kg + c] for r in rows for c in cols]
+    m = kg - 1
+    c = kg // 2
+    q = [0, m // 4, c, m - m // 4, m] if kg >= 5 else list(range(kg))
+    layouts = {"0": [], "1": pick([c], [c]), "4": pick([0, m], [0, m]),
+               "5": pick([0, m], [0, m]) + pick([c], [c]), "9": pick([0, c, m], [0, c, m]),
+               "15": pick([0, c, m], q)}
+    errors["calibration"] = {p.sensor: {"dx0_px": p.azimuth_bias_px, "dy0_px": p.range_bias_px}}
+    errors["blunders"] = int(nb_)
+    return Block(p, seed, tuple(scenes), tuple(truths), cal, dem, transform, crs, ids,
+                 truth_ecef, known, known_ecef, mp, ms, ml, mc, blunder, layouts, errors)
+
+
+def write_block(block: Block, out_dir) -> None:
+    """Write a block in the SPEC section 7 layout."""
+    from pathlib import Path
+    from .io.points_csv import write_csv
+    from .io.raster import write_geotiff
+    from .io.scene_json import write_scene
+    from .io.atomic import write_text
+    out = Path(out_dir)
+    for sub in ("scenes", "truth/scenes"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
+    for sc, tr in zip(block.scenes, block.truth_scenes):
+        write_scene(out / "scenes" / f"{sc.id}.json", sc)
+        write_scene(out / "truth" / "scenes" / f"{tr.id}.json", tr)
+    write_geotiff(out / "dem.tif", block.dem_heights.astype(np.float32), block.dem_transform,
+                  block.dem_crs, tags={"VERTICAL": "ellipsoidal heights (WGS84), metres"},
+                  descriptions=["height_m"])
+    p = block.preset
+    lon, lat, h = from_ecef(block.known_ecef)
+    kid = [i for i, k in zip(block.point_ids, block.known) if k]
+    write_csv(out / "points.csv", ["id", "x", "y", "z", "sx", "sy", "sz"],
+              [(i, a, b, c, *p.gcp_sigma_m) for i, a, b, c in zip(kid, lon, lat, h)])
+    lon, lat, h = from_ecef(block.point_truth_ecef)
+    write_csv(out / "truth" / "points.csv", ["id", "x", "y", "z"],
+              [(i, a, b, c) for i, a, b, c in zip(block.point_ids, lon, lat, h)])
+    write_csv(out / "measurements.csv", ["point_id", "scene_id", "line", "column", "sigma_px"],
+              [(block.point_ids[pi], block.scenes[si].id, li, co, p.sigma_px)
+               for pi, si, li, co in zip(block.meas_point, block.meas_scene, block.meas_line,
+                                         block.meas_column)])
+    write_text(out / "gcp_layouts.json", json.dumps(block.gcp_layouts, indent=1) + "\n")
+    errs = dict(block.errors)
+    errs["blunder_measurements"] = [
+        {"point_id": block.point_ids[pi], "scene_id": block.scenes[si].id}
+        for pi, si in zip(block.meas_point[block.meas_blunder],
+                          block.meas_scene[block.meas_blunder])]
+    write_text(out / "truth" / "errors.json", json.dumps(errs, indent=1) + "\n")
+    write_text(out / "README.md", _readme(block))
+
+
+def _readme(block: Block) -> str:
+    p = block.preset
+    return f"""# Simulated block: preset `{p.name}`, seed {block.seed}
+
+Generated by `sargeo simulate {p.name} --seed {block.seed}`.
+
+- {len(block.scenes)} scenes in {p.east_strips} east-flying and {p.west_strips} west-flying
+  strips (right looking), {p.lines} lines x {p.columns} columns, {p.azimuth_pixel_m} m azimuth /
+  {p.range_pixel_m} m range pixels, near range {p.near_range_m} m, lambda {p.wavelength_m} m,
+  {p.speed_mps} m/s at {p.flight_height_m} m ellipsoidal height, area {p.area_m / 1000:g} km
+  square, terrain {p.terrain_m[0]:g}-{p.terrain_m[1]:g} m (dem.tif, ellipsoidal heights).
+- {int(block.known.sum())} known points (points.csv: GCP candidates and check points, published
+  with noise sx, sy, sz = {p.gcp_sigma_m} m), {p.tie_points} tie points,
+  {block.meas_point.size} image measurements (measurements.csv).
+
+## Error model
+
+Truth imaging is Range-Doppler along the true trajectory (straight level flight with a
+{p.wobble_m} m cross-track / {0.7 * p.wobble_m:.3f} m vertical sinusoidal wobble) with the
+strip's true Doppler. The delivered POS trajectory (scenes/*.json) is the truth minus:
+
+- per strip: a position offset N(0, {p.pos_offset_sigma_m} m) and a drift
+  N(0, {p.pos_drift_sigma_mps} m/s) per east/north/up axis, in time from the strip middle;
+- per scene: a further offset N(0, {p.scene_offset_sigma_m} m);
+- POS velocities: the nominal (wobble-free) velocity minus the drift and a bias
+  N(0, {p.velocity_bias_sigma_mps} m/s).
+
+Image measurements: azimuth timing error dx0 = {p.azimuth_bias_px} px and range delay
+dy0 = {p.range_bias_px} px (sensor {p.sensor}), Gaussian noise {p.sigma_px} px,
+{block.errors.get('blunders', 0)} blunders of {p.blunder_px[0]:g}-{p.blunder_px[1]:g} px
+(fraction {p.blunder_fraction}). The injected values are in truth/errors.json; truth/scenes hold
+the scene metadata under which the noise-free measurements are exact (with dx0, dy0 added).
+"""
