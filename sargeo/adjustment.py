@@ -207,27 +207,25 @@ class _Solver:
         return float(c)
 
     def normal_equations(self, x, pts, active, weights, lin):
+        """Blocks of the normal equations: U (n, n) dense, g_o, V (n_p, 3, 3), g_p, and the
+        sparse coupling W (n, 3 n_p), all accumulated from per-measurement blocks."""
         vx, vy, jo, jp, cols = lin
         p, lay = self.p, self.lay
+        n = lay.n
         a = np.flatnonzero(active)
         w = np.sqrt(weights[a]) / p.meas_sigma[a]
         r = np.stack([vx[a], vy[a]], 1) * w[:, None]              # (k, 2)
-        jo = jo[a] * w[:, None, None]
-        jp = jp[a] * w[:, None, None]
+        jo = jo[a] * w[:, None, None]                             # (k, 2, ncol)
+        jp = jp[a] * w[:, None, None]                             # (k, 2, 3)
         cols = cols[a]
-        k, ncol = cols.shape
-        rows = np.repeat(np.arange(2 * k), ncol)
-        jo_sp = sp.csr_matrix((jo.reshape(-1), (rows, np.repeat(cols, 2, axis=0).reshape(-1))),
-                              shape=(2 * k, lay.n))
         pi = p.meas_point[a]
-        jp_sp = sp.csr_matrix((jp.reshape(-1), (np.repeat(np.arange(2 * k), 3),
-                                                (3 * pi[:, None, None] + np.arange(3)).repeat(
-                                                    2, axis=1).reshape(-1))),
-                              shape=(2 * k, 3 * self.n_p))
-        rf = r.reshape(-1)
         pw = 1.0 / lay.prior_sd ** 2
-        u = (jo_sp.T @ jo_sp).toarray() + np.diag(pw)
-        go = jo_sp.T @ rf + pw * x
+        ata = np.einsum("kri,krj->kij", jo, jo)
+        lin_idx = cols[:, :, None] * n + cols[:, None, :]
+        u = np.bincount(lin_idx.ravel(), weights=ata.ravel(), minlength=n * n).reshape(n, n)
+        u[np.diag_indices(n)] += pw
+        go = np.bincount(cols.ravel(), weights=np.einsum("kri,kr->ki", jo, r).ravel(),
+                         minlength=n) + pw * x
         v = np.zeros((self.n_p, 3, 3))
         np.add.at(v, pi, np.einsum("kri,krj->kij", jp, jp))
         gp = np.zeros((self.n_p, 3))
@@ -236,11 +234,16 @@ class _Solver:
             d = pts[self.ctrl_idx] - p.known_ecef[self.ctrl_idx]
             v[self.ctrl_idx] += self.wg
             gp[self.ctrl_idx] += np.einsum("nij,nj->ni", self.wg, d)
-        wmat = (jo_sp.T @ jp_sp).tocsr()
+        atb = np.einsum("kri,krj->kij", jo, jp)                   # (k, ncol, 3)
+        wrow = np.repeat(cols[:, :, None], 3, axis=2)
+        wcol = np.repeat((3 * pi[:, None] + np.arange(3))[:, None, :], cols.shape[1], axis=1)
+        wmat = sp.csr_matrix((atb.ravel(), (wrow.ravel(), wcol.ravel())),
+                             shape=(n, 3 * self.n_p))
         return u, go, v, gp, wmat
 
-    def solve_step(self, x, pts, active, weights, used, lam=0.0):
-        lin = self.linearise(x, pts, active, weights)
+    def solve_step(self, x, pts, active, weights, used, lam=0.0, lin=None):
+        if lin is None:
+            lin = self.linearise(x, pts, active, weights)
         u, go, v, gp, wmat = self.normal_equations(x, pts, active, weights, lin)
         if lam:
             u = u + lam * np.diag(np.diag(u))
@@ -329,6 +332,14 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
     pts = initial_points(p, opts)
     used &= np.isfinite(pts[:, 0]) | ~unknown
     active = used[p.meas_point].copy()
+    # points whose rays do not intersect (e.g. seen only from one straight strip: the range
+    # circles coincide) have no height: leave them out rather than poison the solution
+    weak = _weak_points(solver, np.zeros(lay.n), pts, active, used)
+    if weak.any():
+        log.warning("%d points are seen from one line of flight only and cannot be "
+                    "intersected; left out", int(weak.sum()))
+        used &= ~weak
+        active &= used[p.meas_point]
     state = {"x": np.zeros(lay.n), "pts": pts, "weights": np.ones(n_meas), "it": 0,
              "factors": None, "lin": None, "reason": ""}
     rejected = np.zeros(n_meas, dtype=bool)
@@ -342,11 +353,11 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
         cost = solver.cost(lin[0], lin[1], x, pts, active, weights)
         for _ in range(opts.max_iterations):
             state["it"] += 1
-            dx, dp, _, factors = solver.solve_step(x, pts, active, weights, used, lam)
+            dx, dp, _, factors = solver.solve_step(x, pts, active, weights, used, lam, lin)
             x_new, pts_new = x + dx, pts + np.where(used[:, None], dp, 0.0)
             lin_new = solver.linearise(x_new, pts_new, active, weights)
             cost_new = solver.cost(lin_new[0], lin_new[1], x_new, pts_new, active, weights)
-            if not np.isfinite(cost_new) or cost_new > cost * (1 + 1e-9):
+            if not np.isfinite(cost_new) or cost_new > cost * (1 + 1e-8):
                 lam = max(lam * 10.0, 1e-4)  # Levenberg-Marquardt damping
                 if lam > 1e8:
                     state["reason"] = "the cost does not decrease (diverging)"
@@ -355,7 +366,7 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
             lam = lam / 10.0 if lam > 1e-6 else 0.0
             small = (np.all(np.abs(dx) <= 1e-5 * lay.prior_sd)
                      and np.max(np.abs(dp[used]), initial=0.0) < 1e-4)
-            small = small or abs(cost - cost_new) <= 1e-9 * cost
+            small = small or abs(cost - cost_new) <= 1e-8 * cost
             x, pts, lin, cost = x_new, pts_new, lin_new, cost_new
             state.update(x=x, pts=pts, lin=lin, factors=factors)
             if progress is not None:
@@ -368,7 +379,7 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
                 state["weights"] = weights
                 lin = solver.linearise(x, pts, active, weights)
                 cost = solver.cost(lin[0], lin[1], x, pts, active, weights)
-            if (small and lam == 0.0) or (huber and state["it"] >= huber_iterations):
+            if small or (huber and state["it"] >= huber_iterations):
                 return True
         state["reason"] = f"no convergence in {opts.max_iterations} iterations"
         return False
@@ -402,7 +413,7 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
     x, pts, lin = state["x"], state["pts"], state["lin"]
     it_total, reason = state["it"], state["reason"]
     # the precision comes from the undamped normal equations at the solution
-    factors = solver.solve_step(x, pts, active, np.ones(n_meas), used, 0.0)[3]
+    factors = solver.solve_step(x, pts, active, np.ones(n_meas), used, 0.0, lin)[3]
     # statistics and precisions
     vx, vy = lin[0], lin[1]
     n_obs_img = 2 * int(active.sum())
@@ -430,6 +441,21 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
              "unknowns": n_unk, "redundancy": redundancy}
     return AdjustmentResult(orientation, pts_out, point_sd, vx, vy, rejected, used, sigma0,
                             it_total, converged, reason, stats)
+
+
+def _weak_points(solver, x, pts, active, used, limit=1e-8):
+    p = solver.p
+    _, _, _, jp, _ = solver.linearise(x, pts, active, np.ones(active.size))
+    a = np.flatnonzero(active)
+    j = jp[a] / p.meas_sigma[a, None, None]
+    v = np.zeros((len(pts), 3, 3))
+    np.add.at(v, p.meas_point[a], np.einsum("kri,krj->kij", j, j))
+    if solver.ctrl_idx.size:
+        v[solver.ctrl_idx] += solver.wg
+    ev = np.linalg.eigvalsh(v[used])
+    weak = np.zeros(len(pts), dtype=bool)
+    weak[np.flatnonzero(used)] = ev[:, 0] <= limit * np.maximum(ev[:, 2], 1e-300)
+    return weak
 
 
 def _point_sd(sinv, wvi, vinv, pts, used, sigma0, chunk=3000):

@@ -430,9 +430,7 @@ def solve_azimuth(points, tr, prm, att_t, att_p, att_y, dop,
                                / (sn * buf[12] * r))
 
 
-@nb.njit(cache=True, parallel=True, nogil=True)
-def states(times, tr, prm, att_t, att_p, att_y):
-    """Model state rows (N, NS) at ``times``; NaN rows outside the trajectory span."""
+def _states_impl(times, tr, prm, att_t, att_p, att_y):
     n = times.size
     out = np.empty((n, NS))
     nchunk = min(n, 256)
@@ -444,9 +442,18 @@ def states(times, tr, prm, att_t, att_p, att_y):
     return out
 
 
-@nb.njit(cache=True, parallel=True, nogil=True)
-def geodetic_many(xyz):
-    """Vectorized :func:`geodetic`: (N, 3) ECEF -> (N, 3) lat (rad), lon (rad), height (m)."""
+_states_parallel = nb.njit(cache=True, parallel=True, nogil=True)(_states_impl)
+_states_serial = nb.njit(cache=True, nogil=True)(_states_impl)
+
+
+def states(times, tr, prm, att_t, att_p, att_y):
+    """Model state rows (N, NS) at ``times``; NaN rows outside the trajectory span. Small
+    batches run on one thread (thread start-up costs more than they do)."""
+    fn = _states_parallel if times.size > 20000 else _states_serial
+    return fn(times, tr, prm, att_t, att_p, att_y)
+
+
+def _geodetic_impl(xyz):
     n = xyz.shape[0]
     out = np.empty((n, 3))
     for i in nb.prange(n):
@@ -455,6 +462,15 @@ def geodetic_many(xyz):
         out[i, 1] = lo
         out[i, 2] = h
     return out
+
+
+_geodetic_parallel = nb.njit(cache=True, parallel=True, nogil=True)(_geodetic_impl)
+_geodetic_serial = nb.njit(cache=True, nogil=True)(_geodetic_impl)
+
+
+def geodetic_many(xyz):
+    """Vectorized :func:`geodetic`: (N, 3) ECEF -> (N, 3) lat (rad), lon (rad), height (m)."""
+    return (_geodetic_parallel if xyz.shape[0] > 20000 else _geodetic_serial)(xyz)
 
 
 def trajectory_tables(times, positions, velocities, order: int = 8):
@@ -473,17 +489,14 @@ def trajectory_tables(times, positions, velocities, order: int = 8):
     y = np.concatenate([np.asarray(positions, float), np.asarray(velocities, float)], axis=1)
     tmid = 0.5 * (tt[:-1] + tt[1:])
     h = tt[1:] - tt[:-1]
-    base = np.empty((n - 1, 6))
-    coef = np.zeros((n - 1, m, 6))
-    for j in range(n - 1):
-        s = wstart[j]
-        u = (tt[s:s + m] - tmid[j]) / h[j]
-        ref = y[s + m // 2]
-        base[j] = ref
-        for k in range(m):
-            others = np.delete(u, k)
-            basis = np.polynomial.polynomial.polyfromroots(others) / np.prod(u[k] - others)
-            coef[j] += basis[:, None] * (y[s + k] - ref)[None, :]
+    # window samples in the interval's normalised time u, relative to the middle sample
+    idx = wstart[:, None] + np.arange(m)[None, :]
+    u = (tt[idx] - tmid[:, None]) / h[:, None]                      # (n-1, m)
+    base = y[wstart + m // 2]                                        # (n-1, 6)
+    dy = y[idx] - base[:, None, :]                                   # (n-1, m, 6)
+    # monomial coefficients of the interpolant: inverse Vandermonde applied to the samples
+    vand = u[:, :, None] ** np.arange(m)[None, None, :]              # (n-1, m, m)
+    coef = np.linalg.solve(vand, dy)                                 # (n-1, m, 6)
     dt = np.diff(tt)
     uniform = np.allclose(dt, dt[0], rtol=1e-9, atol=0.0)
     inv_dt = 1.0 / dt[0] if uniform else 0.0

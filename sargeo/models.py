@@ -141,7 +141,7 @@ class SensorModel:
         self.enu = self._enu_at_reference()
         self._prm = self._pack(rref)
         self._nodes_t = np.linspace(self._tt[0], self._tt[-1], 257)
-        self._nodes = self.state(self._nodes_t)
+        self._nodes = None  # states at the nodes, computed on the first ground -> image
 
     # -- parameters -------------------------------------------------------------------------
     def _enu_at_reference(self) -> np.ndarray:
@@ -201,6 +201,8 @@ class SensorModel:
         status = np.empty(n, dtype=np.int64)
         iters = np.empty(n, dtype=np.int64)
         side = np.empty(n)
+        if self._nodes is None:
+            self._nodes = self.state(self._nodes_t)
         kernels.solve_azimuth(pts, self._tr,
                               self._prm, *self._att, self._dop, self._nodes_t, self._nodes,
                               tol_s, maxiter, t, r, status, iters, side)
@@ -298,8 +300,8 @@ class SensorModel:
             d_orient[:, 0, 6:9] = dvx_dv @ self.enu.T
         # self-calibration: dx0 moves the time, dy0 the measured range (and, bistatic, the time)
         h = 0.1 * grid.line_interval_s
-        sp = self.state(t + h)
-        sm = self.state(t - h)
+        spm = self.state(np.concatenate([t + h, t - h]))
+        sp, sm = spm[:n], spm[n:]
         vxp, dp = self._vx_at(sp, ecef, r_meas)
         vxm, dm = self._vx_at(sm, ecef, r_meas)
         dvx_dt = (vxp - vxm) / (2 * h)
