@@ -10,6 +10,8 @@ import sys
 COMMANDS = {
     "project": ("sargeo_cli.project", "ground -> image or image -> ground for a point list"),
     "orient": ("sargeo_cli.orient", "single-image orientation: residuals per model, resection"),
+    "simulate": ("sargeo_cli.simulate", "write a synthetic block (preset dengfeng or small)"),
+    "adjust": ("sargeo_cli.adjust", "block adjustment with POS, GCPs and self-calibration"),
 }
 
 

@@ -1,0 +1,42 @@
+"""Write a synthetic block with its truth (SPEC section 7 layout).
+
+  sargeo simulate PRESET --out DIR [--seed N] [--blunders FRACTION]
+
+PRESET ``dengfeng`` is the paper's block (99 airborne X-band scenes in 6 east + 5 west strips);
+``small`` is a 12-scene block for quick tests. DIR/README.md documents the error model.
+"""
+
+from __future__ import annotations
+
+from .common import log
+
+
+def add_arguments(p):
+    p.add_argument("preset", metavar="PRESET", help="dengfeng or small")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--blunders", type=float, default=None,
+                   help="fraction of measurements given 15-40 px blunders (default 0)")
+    p.add_argument("--noise-px", type=float, default=None,
+                   help="measurement noise sigma in px (default 0.5)")
+
+
+def run(args) -> int:
+    from sargeo.errors import InputError
+    from sargeo.simulate import preset, simulate_block, write_block
+    kw = {}
+    if args.blunders is not None:
+        if not 0 <= args.blunders < 1:
+            raise InputError("--blunders", "value", "a fraction in [0, 1)", got=args.blunders)
+        kw["blunder_fraction"] = args.blunders
+    if args.noise_px is not None:
+        if not args.noise_px >= 0:
+            raise InputError("--noise-px", "value", "a non-negative number", got=args.noise_px)
+        kw["sigma_px"] = args.noise_px
+    p = preset(args.preset, **kw)
+    log.info("simulating preset %s (seed %d)", p.name, args.seed)
+    block = simulate_block(p, args.seed)
+    write_block(block, args.out)
+    log.info("%d scenes, %d points, %d measurements written to %s", len(block.scenes),
+             len(block.point_ids), block.meas_point.size, args.out)
+    return 0
