@@ -63,7 +63,7 @@ class AdjustmentOptions:
     priors: Priors = Priors()
     max_iterations: int = 30
     robust: bool = True
-    reject_threshold: float = 4.0
+    reject_threshold: float = 5.0
     huber_k: float = 2.0
     point_precision: bool = True
 
@@ -385,6 +385,7 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
         return False
 
     converged = True
+    used0 = used.copy()
     if opts.robust:
         converged = gauss_newton(huber=True)
         state["weights"] = np.ones(n_meas)
@@ -410,8 +411,37 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
         used &= (cnt >= 2) | (p.control & (cnt >= 1))
         active &= used[p.meas_point]
         converged = gauss_newton(huber=False)
+    # re-admission: a good ray of a point with a blunder can look worst while the blunder
+    # still pulls the point; once the solution is clean it fits again and comes back
+    for _ in range(3):
+        if not (converged and opts.robust and rejected.any()):
+            break
+        cand = np.flatnonzero(rejected & used0[p.meas_point])
+        cand = cand[np.isfinite(state["pts"][p.meas_point[cand], 0])]
+        if cand.size == 0:
+            break
+        probe = np.zeros(n_meas, dtype=bool)
+        probe[cand] = True
+        lin_r = solver.linearise(state["x"], state["pts"], probe, np.ones(n_meas))
+        vx, vy = state["lin"][0], state["lin"][1]
+        comp = np.concatenate([vx[active], vy[active]]) / np.tile(p.meas_sigma[active], 2)
+        s0r = max(1.4826 * np.median(np.abs(comp)), 1e-12)
+        norm = np.maximum(np.abs(lin_r[0][cand]), np.abs(lin_r[1][cand])) / p.meas_sigma[cand]
+        back = cand[norm <= opts.reject_threshold * s0r]
+        if back.size == 0:
+            break
+        rejected[back] = False
+        active[back] = True
+        cnt = np.bincount(p.meas_point[active], minlength=len(p.point_ids))
+        used[:] = used0 & ((cnt >= 2) | (p.control & (cnt >= 1)))
+        active &= used[p.meas_point]
+        converged = gauss_newton(huber=False)
     x, pts, lin = state["x"], state["pts"], state["lin"]
     it_total, reason = state["it"], state["reason"]
+    vx_all, vy_all = lin[0].copy(), lin[1].copy()
+    off = np.flatnonzero(~active & np.isfinite(pts[p.meas_point, 0]))
+    if off.size:
+        vx_all[off], vy_all[off], _ = _residuals_at(solver, x, off, pts[p.meas_point[off]])
     # the precision comes from the undamped normal equations at the solution
     factors = solver.solve_step(x, pts, active, np.ones(n_meas), used, 0.0, lin)[3]
     # statistics and precisions
@@ -439,8 +469,25 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
     stats = {"observations": {"image": n_obs_img, "ground": n_ctrl, "pos": lay.n_orient,
                               "calibration": lay.n - lay.n_orient},
              "unknowns": n_unk, "redundancy": redundancy}
-    return AdjustmentResult(orientation, pts_out, point_sd, vx, vy, rejected, used, sigma0,
+    return AdjustmentResult(orientation, pts_out, point_sd, vx_all, vy_all, rejected, used,
+                            sigma0,
                             it_total, converged, reason, stats)
+
+
+def _residuals_at(solver, x, ks, xyz):
+    """Residuals (v_x, v_y) and point partials of measurements ``ks`` at points ``xyz``."""
+    p, lay = solver.p, solver.lay
+    vx = np.empty(ks.size)
+    vy = np.empty(ks.size)
+    jp = np.empty((ks.size, 2, 3))
+    scenes = p.meas_scene[ks]
+    for s in np.unique(scenes):
+        sel = np.flatnonzero(scenes == s)
+        model = SensorModel(p.scenes[s], lay.kind, lay.correction(x, s))
+        r = model.residuals(xyz[sel], p.meas_line[ks[sel]], p.meas_column[ks[sel]],
+                            partials=True)
+        vx[sel], vy[sel], jp[sel] = r.v_x, r.v_y, r.d_point
+    return vx, vy, jp
 
 
 def _weak_points(solver, x, pts, active, used, limit=1e-8):

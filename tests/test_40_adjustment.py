@@ -1,0 +1,147 @@
+"""Layer 4: block adjustment on simulated blocks (truth recovery, statistics, robustness)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from sargeo import adjustment, models, simulate
+from sargeo.errors import SolverError
+from sargeo.geodesy import enu_basis, geodetic
+from sargeo.orientation import group_reference_time
+from sargeo.resection import Priors
+
+WEAK = Priors(pos_sigma_m=100.0, pos_drift_sigma_mps=10.0, att_sigma_deg=5.0,
+              att_drift_sigma_degps=1.0, vel_sigma_mps=10.0, cal_sigma_px=1000.0)
+POS = Priors(pos_sigma_m=5.0, pos_drift_sigma_mps=0.05, att_sigma_deg=0.1,
+             att_drift_sigma_degps=0.01, cal_sigma_px=20.0)
+
+
+@pytest.fixture(scope="module")
+def block():
+    return simulate.simulate_block(simulate.preset("small"), seed=7)
+
+
+def problem_of(b, layout="5", meas=None, sigma_px=0.5):
+    n_p = len(b.point_ids)
+    known = np.full((n_p, 3), np.nan)
+    known[b.known] = b.known_ecef
+    ctrl = np.isin(b.point_ids, b.gcp_layouts[layout])
+    mp, ms, ml, mc = meas if meas is not None else (b.meas_point, b.meas_scene, b.meas_line,
+                                                   b.meas_column)
+    return adjustment.BlockProblem(b.scenes, b.point_ids, known,
+                                   np.tile([0.05, 0.05, 0.08], (n_p, 1)), ctrl, mp, ms, ml, mc,
+                                   np.full(mp.size, sigma_px))
+
+
+def enu_errors(b, res, mask):
+    d = res.points_ecef[mask] - b.point_truth_ecef[mask]
+    g = geodetic(b.point_truth_ecef[mask])
+    return np.einsum("nij,nj->ni", enu_basis(g[:, 0], g[:, 1]), d)
+
+
+@pytest.mark.parametrize("model", ["rcd", "rd"])
+def test_noise_free_modelled_errors_recover_points_to_1mm(block, model, rng):
+    """POS errors exactly of the Eq. 16 form per scene, self-calibration offsets, no noise,
+    weak priors, 5 GCPs given at their true coordinates: every point to 1 mm."""
+    b = block
+    kind = models.model_kind(model)
+    truth = {}
+    mp, ms, ml, mc = [], [], [], []
+    for k, sc in enumerate(b.scenes):
+        x = np.concatenate([rng.normal(0, 2.0, 6) * [1, 0.01, 1, 0.01, 1, 0.01],
+                            rng.normal(0, 1e-3, 4) * [1, 1e-2, 1, 1e-2] if kind.attitude_params
+                            else rng.normal(0, 0.05, 3)])
+        from sargeo.resection import _correction
+        base = models.SensorModel(sc, kind).correction.replace(t_ref_s=group_reference_time([sc]))
+        corr = _correction(base, kind.orientation_names + ("dx0", "dy0"),
+                           np.concatenate([x, [-0.4, 9.2]]))
+        truth[sc.id] = corr
+        proj = models.SensorModel(sc, kind, corr).ground_to_image(b.point_truth_ecef)
+        inside = proj.valid & (proj.line >= 0) & (proj.line <= sc.image.lines - 1) & (
+            proj.column >= 0) & (proj.column <= sc.image.columns - 1)
+        idx = np.flatnonzero(inside)
+        mp.append(idx)
+        ms.append(np.full(idx.size, k))
+        ml.append(proj.line[idx])
+        mc.append(proj.column[idx])
+    meas = tuple(np.concatenate(a) for a in (mp, ms, ml, mc))
+    prob = problem_of(b, "5", meas)
+    known = prob.known_ecef.copy()
+    known[b.known] = b.point_truth_ecef[b.known]
+    prob = adjustment.BlockProblem(prob.scenes, prob.point_ids, known,
+                                   np.full_like(prob.known_sigma_enu, 1e-4), prob.control,
+                                   *meas, prob.meas_sigma)
+    res = adjustment.adjust(prob, adjustment.AdjustmentOptions(
+        model=model, self_calibration=True, priors=WEAK, robust=False))
+    assert res.converged
+    ok = res.used_points
+    assert ok.sum() > 0.95 * len(b.point_ids)
+    err = np.linalg.norm(res.points_ecef[ok] - b.point_truth_ecef[ok], axis=1)
+    assert err.max() < 1e-3
+    assert np.abs(res.v_x[np.isfinite(res.v_x)]).max() < 1e-3
+
+
+def test_sigma0_and_precision_match_the_simulated_noise(block):
+    b = block
+    res = adjustment.adjust(problem_of(b, "9"), adjustment.AdjustmentOptions(
+        self_calibration=True, priors=POS))
+    assert res.converged
+    assert abs(res.sigma0 - 1.0) < 0.1
+    chk = b.known & ~np.isin(b.point_ids, b.gcp_layouts["9"]) & res.used_points
+    err = enu_errors(b, res, chk)
+    ratio = np.sqrt(np.mean(err ** 2, axis=0)) / np.sqrt(np.mean(res.point_sd_enu[chk] ** 2,
+                                                                 axis=0))
+    assert np.all((ratio > 0.5) & (ratio < 1.8)), ratio
+
+
+def test_blunders_are_rejected_and_do_not_spoil_the_result():
+    clean = simulate.simulate_block(simulate.preset("small"), seed=11)
+    dirty = simulate.simulate_block(simulate.preset("small", blunder_fraction=0.03), seed=11)
+    opts = adjustment.AdjustmentOptions(self_calibration=True, priors=POS)
+    rc = adjustment.adjust(problem_of(clean, "9"), opts)
+    rd = adjustment.adjust(problem_of(dirty, "9"), opts)
+    assert rc.converged and rd.converged
+    blunder = dirty.meas_blunder
+    assert blunder.sum() > 20
+    assert rd.rejected[blunder].mean() >= 0.9
+    assert rd.rejected[~blunder].mean() <= 0.01
+    chk = clean.known & ~np.isin(clean.point_ids, clean.gcp_layouts["9"])
+    both = chk & rc.used_points & rd.used_points
+    rms_c = np.sqrt(np.mean(enu_errors(clean, rc, both) ** 2))
+    rms_d = np.sqrt(np.mean(enu_errors(dirty, rd, both) ** 2))
+    assert rms_d < 1.2 * rms_c
+
+
+def test_free_network_needs_a_datum(block):
+    prob = problem_of(block, "0")
+    res = adjustment.adjust(prob, adjustment.AdjustmentOptions(priors=POS, robust=False))
+    assert res.converged
+    with pytest.raises(SolverError, match="no datum"):
+        adjustment.adjust(prob, adjustment.AdjustmentOptions(
+            priors=Priors(pos_sigma_m=float("inf")), robust=False))
+
+
+def test_adjustment_beats_pos_and_more_gcps_help(block):
+    b = block
+    check = {}
+    for layout in ("1", "9"):
+        res = adjustment.adjust(problem_of(b, layout), adjustment.AdjustmentOptions(
+            self_calibration=True, priors=POS))
+        m = b.known & ~np.isin(b.point_ids, b.gcp_layouts["9"]) & res.used_points
+        check[layout] = np.sqrt(np.mean(enu_errors(b, res, m)[:, :2] ** 2))
+    pos_pts = adjustment.initial_points(problem_of(b, "9"), adjustment.AdjustmentOptions())
+    m = b.known & ~np.isin(b.point_ids, b.gcp_layouts["9"])
+    unknown = problem_of(b, "9")
+    # intersection with the POS orientation (no adjustment): tie/check points treated as new
+    prob = adjustment.BlockProblem(unknown.scenes, unknown.point_ids,
+                                   np.full_like(unknown.known_ecef, np.nan),
+                                   unknown.known_sigma_enu, np.zeros_like(unknown.control),
+                                   unknown.meas_point, unknown.meas_scene, unknown.meas_line,
+                                   unknown.meas_column, unknown.meas_sigma)
+    pos_pts = adjustment.initial_points(prob, adjustment.AdjustmentOptions(), height=330.0)
+    d = pos_pts[m] - b.point_truth_ecef[m]
+    g = geodetic(b.point_truth_ecef[m])
+    pos_plane = np.sqrt(np.mean(np.einsum("nij,nj->ni", enu_basis(g[:, 0], g[:, 1]),
+                                          d)[:, :2] ** 2))
+    assert check["9"] < check["1"] < pos_plane
