@@ -334,7 +334,7 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
     active = used[p.meas_point].copy()
     # points whose rays do not intersect (e.g. seen only from one straight strip: the range
     # circles coincide) have no height: leave them out rather than poison the solution
-    weak = _weak_points(solver, np.zeros(lay.n), pts, active, used)
+    weak = _weak_points(solver, np.zeros(lay.n), pts, active, used) | _one_line(p, used)
     if weak.any():
         log.warning("%d points are seen from one line of flight only and cannot be "
                     "intersected; left out", int(weak.sum()))
@@ -488,6 +488,23 @@ def _residuals_at(solver, x, ks, xyz):
                             partials=True)
         vx[sel], vy[sel], jp[sel] = r.v_x, r.v_y, r.d_point
     return vx, vy, jp
+
+
+def _one_line(p: BlockProblem, used) -> np.ndarray:
+    """Points (not control) whose rays all come from one line of flight (one strip): their
+    range circles share an axis, so the height is undetermined."""
+    line_of = {}
+    line_idx = np.array([line_of.setdefault(s.strip or s.id, len(line_of)) for s in p.scenes])
+    lines = line_idx[p.meas_scene]
+    n_p = len(p.point_ids)
+    order = np.argsort(p.meas_point, kind="stable")
+    mp, ln = p.meas_point[order], lines[order]
+    first_of = np.full(n_p, -1)
+    starts = np.flatnonzero(np.r_[True, mp[1:] != mp[:-1]])
+    first_of[mp[starts]] = ln[starts]
+    differs = np.zeros(n_p, dtype=bool)
+    np.logical_or.at(differs, mp, ln != first_of[mp])
+    return used & ~differs & ~p.control
 
 
 def _weak_points(solver, x, pts, active, used, limit=1e-8):

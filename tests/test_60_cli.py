@@ -184,3 +184,96 @@ def test_bad_input_exit_2_with_one_clear_line(tmp_path, capsys, case, expect):
     lines = [ln for ln in err.strip().splitlines() if ln]
     assert len(lines) == 1 and expect in lines[0] and "Traceback" not in err
     assert not out.exists()
+
+
+@pytest.fixture(scope="module")
+def small_block(tmp_path_factory):
+    out = tmp_path_factory.mktemp("block")
+    assert main(["simulate", "small", "--out", str(out), "--seed", "5"]) == 0
+    return out
+
+
+def test_simulate_writes_the_spec_layout(small_block):
+    for name in ("scenes", "dem.tif", "points.csv", "measurements.csv", "gcp_layouts.json",
+                 "truth/points.csv", "truth/scenes", "truth/errors.json", "README.md"):
+        assert (small_block / name).exists(), name
+    layouts = json.loads((small_block / "gcp_layouts.json").read_text())
+    assert [len(layouts[k]) for k in ("0", "1", "4", "5", "9", "15")] == [0, 1, 4, 5, 9, 15]
+
+
+def test_adjust_end_to_end_and_orientation_feeds_project(small_block, tmp_path, capsys):
+    b = small_block
+    layouts = json.loads((b / "gcp_layouts.json").read_text())
+    ctrl = tmp_path / "ctrl.json"
+    ctrl.write_text(json.dumps(layouts["9"]))
+    args = ["adjust", b / "scenes", "--measurements", b / "measurements.csv", "--points",
+            b / "points.csv", "--control-file", ctrl, "--self-calibration", "--pos-sigma-m", "5",
+            "--att-sigma-deg", "0.1", "--out", tmp_path / "o.json", "--report",
+            tmp_path / "r.json", "--points-out", tmp_path / "adj.csv", "--plot",
+            tmp_path / "plot.png"]
+    code, out, err = run(capsys, *args)
+    assert code == 0, err
+    rep = json.loads((tmp_path / "r.json").read_text())
+    for key in ("model", "converged", "iterations", "sigma0", "observations", "unknowns",
+                "redundancy", "image_residuals", "control", "check", "calibration", "rejected"):
+        assert key in rep
+    assert rep["converged"] and abs(rep["sigma0"] - 1) < 0.15
+    assert rep["control"]["count"] == 9 and rep["check"]["count"] == 16
+    assert rep["check"]["rms_plane_m"] < 0.5 and rep["check"]["rms_height_m"] < 0.5
+    assert "check" in out and (tmp_path / "plot.png").stat().st_size > 1000
+    # adjusted points against the truth
+    truth = {r["id"]: r for r in read_rows(b / "truth" / "points.csv")}
+    from sargeo.geodesy import to_ecef
+    adj = [r for r in read_rows(tmp_path / "adj.csv") if r["x"]]
+    a = to_ecef(*(np.array([float(r[c]) for r in adj]) for c in "xyz"))
+    t = to_ecef(*(np.array([float(truth[r["id"]][c]) for r in adj]) for c in "xyz"))
+    assert np.sqrt(np.mean(np.sum((a - t) ** 2, axis=1))) < 0.6
+    # the adjusted orientation puts the check points onto their measurements
+    meas = [m for m in read_rows(b / "measurements.csv") if m["point_id"] in truth]
+    sid = meas[0]["scene_id"]
+    pts = tmp_path / "pts.csv"
+    with open(pts, "w") as fh:
+        fh.write("id,x,y,z\n")
+        for m in meas:
+            if m["scene_id"] == sid:
+                r = truth[m["point_id"]]
+                fh.write(f"{m['point_id']},{r['x']},{r['y']},{r['z']}\n")
+    for orientation, limit in ((None, None), (tmp_path / "o.json", 1.5)):
+        extra = ["--orientation", orientation] if orientation else []
+        code, _, err = run(capsys, "project", b / "scenes" / f"{sid}.json", "--to", "image",
+                           "--points", pts, "--out", tmp_path / "img.csv", *extra)
+        assert code == 0, err
+        got = {r["id"]: r for r in read_rows(tmp_path / "img.csv")}
+        d = [np.hypot(float(got[m["point_id"]]["line"]) - float(m["line"]),
+                      float(got[m["point_id"]]["column"]) - float(m["column"]))
+             for m in meas if m["scene_id"] == sid]
+        rms = np.sqrt(np.mean(np.square(d)))
+        if limit is None:
+            before = rms
+        else:
+            assert rms < limit and rms < before / 3
+
+
+@pytest.mark.parametrize("case, expect", [
+    ("unknown-scene", "scene_id"),
+    ("unknown-control", "--control"),
+    ("no-datum", "no datum"),
+])
+def test_adjust_bad_input(small_block, tmp_path, capsys, case, expect):
+    b = small_block
+    meas = b / "measurements.csv"
+    args = ["adjust", b / "scenes", "--measurements", meas, "--points", b / "points.csv",
+            "--out", tmp_path / "o.json", "--report", tmp_path / "r.json", "--points-out",
+            tmp_path / "p.csv"]
+    if case == "unknown-scene":
+        bad = tmp_path / "m.csv"
+        bad.write_text(meas.read_text() + "T00001,NOPE-01,10.0,10.0,0.5\n")
+        args[3] = bad
+    elif case == "unknown-control":
+        args += ["--control", "K001,ZZZ"]
+    else:
+        args += ["--pos-sigma-m", "inf"]
+    code, _, err = run(capsys, *args)
+    assert code == 2
+    assert expect in err and "Traceback" not in err
+    assert not (tmp_path / "o.json").exists()

@@ -1,0 +1,108 @@
+"""Reproduce the structure of the paper's Table 2 on the simulated `dengfeng` block.
+
+    python benchmarks/table2.py [--seed 1] [--model rcd] [--out table2.md]
+
+Rows: GCP layouts 0/1/4/5/9/15 x {east strips only, both directions} x {state vector only,
++ self-calibration}, plus the unadjusted stereo positioning (POS orientation, points intersected
+from all their rays). Columns: check-point RMS in plane and height (m) against the simulated
+truth, with sigma0 and the solve time. Check points are all known points that are not control.
+"""
+
+import argparse
+import time
+
+import numpy as np
+
+from sargeo import adjustment, simulate
+from sargeo.geodesy import enu_basis, geodetic
+from sargeo.resection import Priors
+
+PRIORS = Priors(pos_sigma_m=5.0, pos_drift_sigma_mps=0.05, att_sigma_deg=0.1,
+                att_drift_sigma_degps=0.01, cal_sigma_px=20.0)
+
+
+def subset(block, east_only):
+    keep_scene = np.array([(not east_only) or s.strip.startswith("E") for s in block.scenes])
+    m = keep_scene[block.meas_scene]
+    new_index = np.cumsum(keep_scene) - 1
+    scenes = tuple(s for s, k in zip(block.scenes, keep_scene) if k)
+    return scenes, m, new_index
+
+
+def problem(block, layout, east_only):
+    scenes, m, new_index = subset(block, east_only)
+    n_p = len(block.point_ids)
+    known = np.full((n_p, 3), np.nan)
+    known[block.known] = block.known_ecef
+    ctrl = np.isin(block.point_ids, block.gcp_layouts[layout])
+    return adjustment.BlockProblem(scenes, block.point_ids, known,
+                                   np.tile(block.preset.gcp_sigma_m, (n_p, 1)), ctrl,
+                                   block.meas_point[m], new_index[block.meas_scene[m]],
+                                   block.meas_line[m], block.meas_column[m],
+                                   np.full(m.sum(), block.preset.sigma_px))
+
+
+def check_rms(block, pts, mask):
+    d = pts[mask] - block.point_truth_ecef[mask]
+    g = geodetic(block.point_truth_ecef[mask])
+    e = np.einsum("nij,nj->ni", enu_basis(g[:, 0], g[:, 1]), d)
+    return float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2))), float(np.sqrt(np.mean(e[:, 2] ** 2)))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--model", default="rcd", choices=["rcd", "rd"])
+    ap.add_argument("--layouts", default="0,1,4,5,9,15")
+    ap.add_argument("--out", help="also write the table (Markdown) to this file")
+    a = ap.parse_args()
+    t0 = time.perf_counter()
+    block = simulate.simulate_block(simulate.preset("dengfeng"), a.seed)
+    print(f"simulated dengfeng seed {a.seed}: {len(block.scenes)} scenes, "
+          f"{len(block.point_ids)} points, {block.meas_point.size} measurements "
+          f"({time.perf_counter() - t0:.1f} s)")
+    rows = []
+    for east_only in (True, False):
+        name = "east only" if east_only else "both directions"
+        prob = problem(block, "0", east_only)
+        bare = adjustment.BlockProblem(prob.scenes, prob.point_ids,
+                                       np.full_like(prob.known_ecef, np.nan),
+                                       prob.known_sigma_enu, np.zeros_like(prob.control),
+                                       prob.meas_point, prob.meas_scene, prob.meas_line,
+                                       prob.meas_column, prob.meas_sigma)
+        pts = adjustment.initial_points(bare, adjustment.AdjustmentOptions(model=a.model))
+        mask = block.known & np.isfinite(pts[:, 0])
+        rows.append((name, "unadjusted (POS)", "-", *check_rms(block, pts, mask), np.nan, np.nan,
+                     int(mask.sum())))
+        for selfcal in (False, True):
+            for layout in a.layouts.split(","):
+                prob = problem(block, layout, east_only)
+                opts = adjustment.AdjustmentOptions(model=a.model, self_calibration=selfcal,
+                                                    priors=PRIORS, point_precision=False)
+                t1 = time.perf_counter()
+                res = adjustment.adjust(prob, opts)
+                dt = time.perf_counter() - t1
+                chk = block.known & ~prob.control & res.used_points
+                rows.append((name, "+ self-calibration" if selfcal else "state vector", layout,
+                             *check_rms(block, res.points_ecef, chk), res.sigma0, dt,
+                             int(chk.sum())))
+                print(f"{rows[-1][0]:16} {rows[-1][1]:19} GCP {layout:>2}: plane "
+                      f"{rows[-1][3]:.3f} m height {rows[-1][4]:.3f} m sigma0 "
+                      f"{res.sigma0:.3f} ({dt:.1f} s{'' if res.converged else ', NOT CONVERGED'})",
+                      flush=True)
+    head = ("| strips | orientation | GCPs | check RMS plane (m) | check RMS height (m) | "
+            "sigma0 | check points | time (s) |\n|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for r in rows:
+        s0 = "-" if np.isnan(r[5]) else f"{r[5]:.3f}"
+        tt = "-" if np.isnan(r[6]) else f"{r[6]:.1f}"
+        lines.append(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.3f} | {r[4]:.3f} | {s0} | {r[7]} | {tt} |")
+    table = "\n".join(lines)
+    print(table)
+    if a.out:
+        with open(a.out, "w") as fh:
+            fh.write(table + "\n")
+
+
+if __name__ == "__main__":
+    main()
