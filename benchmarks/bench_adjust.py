@@ -1,0 +1,51 @@
+"""Block adjustment timing on the simulated `dengfeng` block (99 scenes, ~5,000 tie points).
+
+    python benchmarks/bench_adjust.py [--tie-points 5000] [--strips-scale 1]
+
+Prints the simulation time, the adjustment wall time (initial intersection, Gauss-Newton with
+Schur complement, robust rounds, precisions) and the time per Gauss-Newton iteration.
+"""
+
+import argparse
+import resource
+import time
+
+import numpy as np
+
+from sargeo import adjustment, simulate
+from sargeo.resection import Priors
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tie-points", type=int, default=5000)
+    ap.add_argument("--seed", type=int, default=1)
+    a = ap.parse_args()
+    t0 = time.perf_counter()
+    b = simulate.simulate_block(simulate.preset("dengfeng", tie_points=a.tie_points), a.seed)
+    t_sim = time.perf_counter() - t0
+    n_p = len(b.point_ids)
+    known = np.full((n_p, 3), np.nan)
+    known[b.known] = b.known_ecef
+    ctrl = np.isin(b.point_ids, b.gcp_layouts["5"])
+    prob = adjustment.BlockProblem(b.scenes, b.point_ids, known, np.tile([0.05, 0.05, 0.08],
+                                                                        (n_p, 1)), ctrl,
+                                   b.meas_point, b.meas_scene, b.meas_line, b.meas_column,
+                                   np.full(b.meas_point.size, 0.5))
+    priors = Priors(pos_sigma_m=5.0, pos_drift_sigma_mps=0.05, att_sigma_deg=0.1,
+                    att_drift_sigma_degps=0.01, cal_sigma_px=20.0)
+    for robust in (False, True):
+        opts = adjustment.AdjustmentOptions(self_calibration=True, priors=priors, robust=robust)
+        adjustment.adjust(prob, opts) if not robust else None  # warm-up (compilation)
+        t1 = time.perf_counter()
+        res = adjustment.adjust(prob, opts)
+        dt = time.perf_counter() - t1
+        print(f"{len(b.scenes)} scenes, {n_p} points, {b.meas_point.size} measurements "
+              f"(simulated in {t_sim:.1f} s); robust={robust}: {dt:.2f} s for "
+              f"{res.iterations} Gauss-Newton iterations ({dt / max(res.iterations, 1):.2f} s "
+              f"each), sigma0 {res.sigma0:.3f}, converged {res.converged}")
+    print(f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+
+
+if __name__ == "__main__":
+    main()
