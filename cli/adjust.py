@@ -15,7 +15,6 @@ adjustment converged, 1 when it did not (the report says why), 2 on bad input.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np

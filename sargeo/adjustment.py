@@ -239,6 +239,7 @@ class _Solver:
         wcol = np.repeat((3 * pi[:, None] + np.arange(3))[:, None, :], cols.shape[1], axis=1)
         wmat = sp.csr_matrix((atb.ravel(), (wrow.ravel(), wcol.ravel())),
                              shape=(n, 3 * self.n_p))
+        self._wblocks = (atb, wrow, wcol, pi)
         return u, go, v, gp, wmat
 
     def solve_step(self, x, pts, active, weights, used, lam=0.0, lin=None):
@@ -250,7 +251,10 @@ class _Solver:
             v = v + lam * v * np.eye(3)[None]
         vinv = np.zeros_like(v)
         vinv[used] = np.linalg.inv(v[used])
-        wvi = (wmat @ _block_diag(vinv)).tocsr()
+        # W V^-1 has W's sparsity: each measurement block times its point's inverse
+        atb, wrow, wcol, pi = self._wblocks
+        wvi = sp.csr_matrix((np.einsum("kij,kjl->kil", atb, vinv[pi]).ravel(),
+                             (wrow.ravel(), wcol.ravel())), shape=wmat.shape)
         s = u - (wvi @ wmat.T).toarray()
         rhs = go - wvi @ gp.reshape(-1)
         try:
@@ -261,14 +265,6 @@ class _Solver:
         dx = -scipy.linalg.cho_solve(cf, rhs, check_finite=False)
         dp = -np.einsum("nij,nj->ni", vinv, gp + (wmat.T @ dx).reshape(-1, 3))
         return dx, dp, lin, (cf, wvi, vinv)
-
-
-def _block_diag(blocks: np.ndarray) -> sp.csr_matrix:
-    n = blocks.shape[0]
-    rows = (3 * np.arange(n)[:, None, None] + np.arange(3)[None, :, None]).repeat(3, axis=2)
-    cols = (3 * np.arange(n)[:, None, None] + np.arange(3)[None, None, :]).repeat(3, axis=1)
-    return sp.csr_matrix((blocks.reshape(-1), (rows.reshape(-1), cols.reshape(-1))),
-                         shape=(3 * n, 3 * n))
 
 
 def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, height=None,

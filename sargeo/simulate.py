@@ -13,8 +13,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field, replace
-from typing import Optional
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 

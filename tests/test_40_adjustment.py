@@ -1,6 +1,5 @@
 """Layer 4: block adjustment on simulated blocks (truth recovery, statistics, robustness)."""
 
-import json
 
 import numpy as np
 import pytest
