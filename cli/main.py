@@ -12,6 +12,7 @@ COMMANDS = {
     "orient": ("sargeo_cli.orient", "single-image orientation: residuals per model, resection"),
     "simulate": ("sargeo_cli.simulate", "write a synthetic block (preset dengfeng or small)"),
     "adjust": ("sargeo_cli.adjust", "block adjustment with POS, GCPs and self-calibration"),
+    "ortho": ("sargeo_cli.ortho", "orthorectified GeoTIFF of a scene against a DEM"),
 }
 
 

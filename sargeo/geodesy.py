@@ -90,3 +90,18 @@ def enu_basis(lat_rad, lon_rad) -> np.ndarray:
     n = np.stack([-sl * co, -sl * so, cl], axis=-1)
     u = np.stack([cl * co, cl * so, sl], axis=-1)
     return np.stack([e, n, u], axis=-2)
+
+
+def utm_crs(lon_deg: float, lat_deg: float) -> pyproj.CRS:
+    """The WGS84 UTM zone CRS of a geodetic position."""
+    zone = int((lon_deg + 180.0) // 6.0) % 60 + 1
+    return pyproj.CRS.from_epsg((32600 if lat_deg >= 0 else 32700) + zone)
+
+
+def transform_xy(x, y, src, dst):
+    """2D coordinate transformation between CRSs (always x/east/longitude first)."""
+    src = src if isinstance(src, pyproj.CRS) else parse_crs(src)
+    dst = dst if isinstance(dst, pyproj.CRS) else parse_crs(dst)
+    xx, yy = _transformer(_crs_key(src), _crs_key(dst)).transform(np.asarray(x, float),
+                                                                  np.asarray(y, float))
+    return np.asarray(xx), np.asarray(yy)

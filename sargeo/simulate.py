@@ -19,7 +19,7 @@ import numpy as np
 
 from . import synthetic
 from .errors import InputError
-from .geodesy import enu_basis, from_ecef, geodetic, geodetic_to_ecef, to_ecef
+from .geodesy import enu_basis, from_ecef, geodetic, geodetic_to_ecef, to_ecef, utm_crs
 from .models import SensorModel
 from .orientation import SceneCorrection
 from .scene import Attitude, Doppler, ImageGrid, Radar, Scene, Trajectory
@@ -123,8 +123,7 @@ def _terrain(rng, p: Preset, x, y):
 
 
 def _utm_epsg(lat, lon) -> str:
-    zone = int((lon + 180) // 6) + 1
-    return f"EPSG:{32600 + zone if lat >= 0 else 32700 + zone}"
+    return utm_crs(lon, lat).to_string()
 
 
 def simulate_block(p: Preset, seed: int = 0) -> Block:

@@ -64,6 +64,15 @@ class Dem:
         return np.where(inside, v + self.geoid_offset_m, np.nan)
 
 
+def pixel_centres(transform, rows, cols):
+    """Map coordinates of the centres of pixels (rows, cols) of a corner-based affine
+    ``transform`` (GDAL convention): the one place where corner meets centre."""
+    r = np.asarray(rows, dtype=float) + 0.5
+    c = np.asarray(cols, dtype=float) + 0.5
+    t = transform
+    return t.a * c + t.b * r + t.c, t.d * c + t.e * r + t.f
+
+
 def read_dem(path, geoid_offset_m: float = 0.0) -> Dem:
     """Read band 1 of a GeoTIFF DEM (any CRS rasterio and pyproj understand)."""
     import rasterio

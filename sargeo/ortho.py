@@ -1,0 +1,342 @@
+"""Orthorectification: per-pixel backward geocoding of an output map grid into the radar image
+with the (refined) sensor model, and resampling with OpenCV's remap, tile by tile.
+
+For every output pixel centre: map (x, y) -> geodetic (lon, lat) -> DEM height -> ECEF ->
+(line, column) by the model's vectorized Newton (:meth:`SensorModel.ground_to_image`, with the
+orientation and self-calibration applied). Pixels whose solution is outside the image, or did
+not converge, or have no DEM height are nodata (NaN). Each tile reads only the window of the
+source image its pixels need (decimated by averaging when output pixels are much larger than
+source pixels), so any image size works, including images beyond OpenCV's 32767-pixel limit,
+and memory stays bounded by the tile size.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Callable, Iterator, Optional
+
+import numpy as np
+import pyproj
+
+from .errors import InputError
+from .geodesy import from_ecef, geodetic_to_ecef, transform_xy, utm_crs
+from .io.raster import Dem, pixel_centres
+from .models import SensorModel
+from .projection import image_to_ground
+
+log = logging.getLogger(__name__)
+
+RESAMPLING = {"nearest": 0, "bilinear": 1, "cubic": 2, "lanczos": 4}  # cv2.INTER_* values
+LAYERS = ("lut", "incidence")
+
+
+@dataclass(frozen=True)
+class OutputGrid:
+    """A north-up map grid: ``crs``, corner-based affine ``transform``, ``width``/``height``."""
+
+    crs: pyproj.CRS
+    transform: object
+    width: int
+    height: int
+
+    @property
+    def resolution(self) -> float:
+        return float(self.transform.a)
+
+    def tiles(self, size: int = 512) -> Iterator["Tile"]:
+        for r0 in range(0, self.height, size):
+            for c0 in range(0, self.width, size):
+                yield Tile(r0, c0, min(size, self.height - r0), min(size, self.width - c0))
+
+
+@dataclass(frozen=True)
+class Tile:
+    """A block of output pixels: first row/column and its size; computable on its own."""
+
+    row0: int
+    col0: int
+    rows: int
+    cols: int
+
+
+def footprint(model: SensorModel, dem: Optional[Dem], samples: int = 40):
+    """Geodetic (lon, lat) of the image border on the DEM (or at 0 m without one)."""
+    im = model.scene.image
+    t = np.linspace(0, 1, samples)
+    lines = np.concatenate([t * (im.lines - 1), np.full(samples, im.lines - 1.0),
+                            (1 - t) * (im.lines - 1), np.zeros(samples)])
+    cols = np.concatenate([np.zeros(samples), t * (im.columns - 1),
+                           np.full(samples, im.columns - 1.0), (1 - t) * (im.columns - 1)])
+    g = None
+    if dem is not None:
+        g = image_to_ground(model, lines, cols, dem=dem)
+    mean_h = float(np.nanmean(dem.heights_m)) if dem is not None else 0.0
+    flat = image_to_ground(model, lines, cols, height=mean_h)
+    ecef = flat.ecef if g is None else np.where(g.converged[:, None], g.ecef, flat.ecef)
+    ok = np.isfinite(ecef[:, 0])
+    lon, lat, _ = from_ecef(ecef[ok])
+    return lon, lat
+
+
+def output_grid(model: SensorModel, dem: Optional[Dem], resolution: float, crs="auto",
+                bounds=None) -> OutputGrid:
+    """The output grid: ``crs`` ('auto' = UTM zone of the footprint), pixel edges on multiples
+    of ``resolution``, ``bounds`` (xmin, ymin, xmax, ymax in the output CRS) or the footprint."""
+    from rasterio.transform import from_origin
+    if not resolution > 0:
+        raise InputError("--resolution", "value", "a positive number of metres", got=resolution)
+    lon, lat = footprint(model, dem)
+    if lon.size == 0:
+        raise InputError(model.scene.source or model.scene.id, "image",
+                         "an image whose border reaches the ground")
+    if isinstance(crs, str) and crs == "auto":
+        out_crs = utm_crs(float(np.mean(lon)), float(np.mean(lat)))
+    else:
+        from .geodesy import parse_crs
+        out_crs = crs if isinstance(crs, pyproj.CRS) else parse_crs(crs)
+    if bounds is None:
+        x, y = transform_xy(lon, lat, "EPSG:4326", out_crs)
+        bounds = (x.min(), y.min(), x.max(), y.max())
+    xmin, ymin, xmax, ymax = bounds
+    if not (xmax > xmin and ymax > ymin):
+        raise InputError("--bounds", "value", "xmin < xmax and ymin < ymax", got=bounds)
+    xmin = math.floor(xmin / resolution) * resolution
+    ymax = math.ceil(ymax / resolution) * resolution
+    width = int(math.ceil((xmax - xmin) / resolution))
+    height = int(math.ceil((ymax - ymin) / resolution))
+    return OutputGrid(out_crs, from_origin(xmin, ymax, resolution, resolution), width, height)
+
+
+def geocode_tile(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
+                 want_incidence: bool = False):
+    """(line, column) of every pixel centre of ``tile`` (NaN where not imaged), and the local
+    incidence angle (deg) if asked."""
+    rows, cols = np.meshgrid(tile.row0 + np.arange(tile.rows), tile.col0 + np.arange(tile.cols),
+                             indexing="ij")
+    x, y = pixel_centres(grid.transform, rows, cols)
+    lon, lat = transform_xy(x.ravel(), y.ravel(), grid.crs, "EPSG:4326")
+    h = dem.sample_geodetic(lon, lat)
+    ecef = geodetic_to_ecef(np.radians(lat), np.radians(lon), h)
+    proj = model.ground_to_image(np.nan_to_num(ecef, nan=0.0))
+    im = model.scene.image
+    inside = (proj.valid & np.isfinite(h) & (proj.line >= -0.5) & (proj.line <= im.lines - 0.5)
+              & (proj.column >= -0.5) & (proj.column <= im.columns - 0.5))
+    line = np.where(inside, proj.line, np.nan).reshape(tile.rows, tile.cols)
+    col = np.where(inside, proj.column, np.nan).reshape(tile.rows, tile.cols)
+    inc = None
+    if want_incidence:
+        inc = _local_incidence(model, grid, x, y, h.reshape(x.shape), ecef, proj.time_s,
+                               inside).reshape(tile.rows, tile.cols)
+    return line, col, inc
+
+
+def _local_incidence(model, grid, x, y, h, ecef, t, inside):
+    """Angle between the terrain normal (from DEM slopes on the output grid, map axes taken as
+    east/north) and the direction to the sensor."""
+    from .geodesy import enu_basis, geodetic
+    res = grid.resolution
+    gy, gx = np.gradient(h, res)
+    n_enu = np.stack([-gx, gy, np.ones_like(h)], -1).reshape(-1, 3)  # rows go south: -dy
+    n_enu /= np.linalg.norm(n_enu, axis=1)[:, None]
+    out = np.full(n_enu.shape[0], np.nan)
+    k = np.flatnonzero(inside & np.isfinite(n_enu[:, 0]))
+    if k.size:
+        st = model.state(t[k])
+        g = geodetic(ecef[k])
+        r = enu_basis(g[:, 0], g[:, 1])
+        look = np.einsum("nij,nj->ni", r, st[:, 0:3] - ecef[k])
+        look /= np.linalg.norm(look, axis=1)[:, None]
+        out[k] = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", look, n_enu[k]), -1, 1)))
+    return out
+
+
+def _read_window(src, bands, r0, r1, c0, c1, fr, fc):
+    """Source pixels rows r0..r1-1, cols c0..c1-1 of ``bands``, averaged by (fr, fc)."""
+    from rasterio.enums import Resampling
+    from rasterio.windows import Window
+    win = Window(c0, r0, c1 - c0, r1 - r0)
+    out_shape = (len(bands), max(1, math.ceil((r1 - r0) / fr)), max(1, math.ceil((c1 - c0) / fc)))
+    if fr == 1 and fc == 1:
+        return src.read(bands, window=win)
+    return src.read(bands, window=win, out_shape=out_shape, resampling=Resampling.average)
+
+
+def _align(a, b, f, n):
+    """Grow [a, b) to a whole number of f-pixel boxes inside [0, n) (f = 1 if impossible)."""
+    if f == 1:
+        return a, b, 1
+    k = -(-(b - a) // f)
+    b2 = a + k * f
+    if b2 > n:
+        a, b2 = n - k * f, n
+    if a < 0:
+        return max(a, 0), min(b, n), 1
+    return a, b2, f
+
+
+def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
+               multilook=False, budget: int = 1 << 24):
+    """Resample ``bands`` of the open rasterio dataset ``src`` at (line, col) (pixel-centre
+    based); returns (n_bands, rows, cols), NaN where line is NaN.
+
+    The source window a block needs is read at full resolution; a block whose window would
+    exceed ``budget`` pixels is split in four (memory stays bounded, geolocation stays exact).
+    With ``multilook`` the window is first averaged in boxes of about one output pixel (less
+    aliasing when output pixels are much larger than source pixels; box averages shift values
+    near the image edges by up to half a box)."""
+    import cv2
+    valid = np.isfinite(line)
+    shape = line.shape
+    complex_src = np.issubdtype(np.dtype(src.dtypes[0]), np.complexfloating)
+    out_dtype = np.complex64 if complex_src and not amplitude else np.float32
+    out = np.full((len(bands),) + shape, np.nan, dtype=out_dtype)
+    if not valid.any():
+        return out
+    lv, cv = line[valid], col[valid]
+    r0 = max(int(math.floor(lv.min())) - 2, 0)
+    r1 = min(int(math.ceil(lv.max())) + 3, src.height)
+    c0 = max(int(math.floor(cv.min())) - 2, 0)
+    c1 = min(int(math.ceil(cv.max())) + 3, src.width)
+    fr = fc = 1
+    if multilook and min(shape) > 1:
+        span_r = np.nanmedian(np.abs(np.diff(line, axis=0))) + np.nanmedian(
+            np.abs(np.diff(line, axis=1)))
+        span_c = np.nanmedian(np.abs(np.diff(col, axis=0))) + np.nanmedian(
+            np.abs(np.diff(col, axis=1)))
+        fr = max(1, int(span_r)) if np.isfinite(span_r) else 1
+        fc = max(1, int(span_c)) if np.isfinite(span_c) else 1
+    if (r1 - r0) * (c1 - c0) / (fr * fc) > budget and min(shape) > 8:
+        h2, w2 = shape[0] // 2, shape[1] // 2
+        for rs in (slice(0, h2), slice(h2, None)):
+            for cs in (slice(0, w2), slice(w2, None)):
+                out[:, rs, cs] = remap_tile(src, bands, line[rs, cs], col[rs, cs], resampling,
+                                            amplitude, multilook, budget)
+        return out
+    # whole multiples of the averaging factor, so every averaged pixel is an f x f box
+    r0, r1, fr = _align(r0, r1, fr, src.height)
+    c0, c1, fc = _align(c0, c1, fc, src.width)
+    data = _read_window(src, bands, r0, r1, c0, c1, fr, fc)
+    sr = (r1 - r0) / data.shape[1]
+    sc = (c1 - c0) / data.shape[2]
+    map_y = np.where(valid, (line - r0 + 0.5) / sr - 0.5, -1).astype(np.float32)
+    map_x = np.where(valid, (col - c0 + 0.5) / sc - 0.5, -1).astype(np.float32)
+    interp = RESAMPLING[resampling]
+    for b in range(data.shape[0]):
+        arr = data[b]
+        if complex_src:
+            parts = [cv2.remap(np.ascontiguousarray(p, dtype=np.float32), map_x, map_y, interp,
+                               borderMode=cv2.BORDER_REPLICATE) for p in (arr.real, arr.imag)]
+            res = parts[0] + 1j * parts[1]
+            res = np.abs(res) if amplitude else res
+        else:
+            res = cv2.remap(np.ascontiguousarray(arr, dtype=np.float32), map_x, map_y, interp,
+                            borderMode=cv2.BORDER_REPLICATE)
+        out[b] = np.where(valid, res, np.nan)
+    return out
+
+
+@dataclass(frozen=True)
+class OrthoSummary:
+    """What an ortho run produced: grid and pixel counts."""
+
+    grid: OutputGrid
+    data_pixels: int
+    footprint_pixels: int
+
+
+def coverage(model: SensorModel, grid: OutputGrid, dem: Dem, samples: int = 64):
+    """(fraction of the grid inside the image footprint, fraction of that covered by the DEM),
+    from a coarse sample of the grid (heights outside the DEM taken as its mean)."""
+    rows = np.linspace(0, grid.height - 1, min(samples, grid.height))
+    cols = np.linspace(0, grid.width - 1, min(samples, grid.width))
+    rr, cc = np.meshgrid(np.round(rows), np.round(cols), indexing="ij")
+    x, y = pixel_centres(grid.transform, rr.ravel(), cc.ravel())
+    lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
+    h = dem.sample_geodetic(lon, lat)
+    fill = np.where(np.isfinite(h), h, np.nanmean(dem.heights_m))
+    proj = model.ground_to_image(geodetic_to_ecef(np.radians(lat), np.radians(lon), fill))
+    im = model.scene.image
+    inside = (proj.valid & (proj.line >= -0.5) & (proj.line <= im.lines - 0.5)
+              & (proj.column >= -0.5) & (proj.column <= im.columns - 0.5))
+    frac = float(inside.mean())
+    dem_cov = float(np.isfinite(h)[inside].mean()) if inside.any() else 0.0
+    return frac, dem_cov
+
+
+def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, out_path,
+                 resampling: str = "bilinear", layers=(), amplitude: bool = False,
+                 tile_size: int = 512, tags: Optional[dict] = None, multilook: bool = False,
+                 progress: Optional[Callable] = None) -> OrthoSummary:
+    """Write the orthoimage of ``raster_path`` on ``grid`` to ``out_path`` (tiled, compressed
+    GeoTIFF with overviews, NaN nodata), atomically. ``layers``: extra bands ``lut`` (line and
+    column) and ``incidence`` (local incidence angle, deg)."""
+    import rasterio
+    from rasterio.enums import Resampling
+    from .io.atomic import atomic_path
+    if resampling not in RESAMPLING:
+        raise InputError("--resampling", "value", "one of " + ", ".join(RESAMPLING),
+                         got=resampling)
+    for layer in layers:
+        if layer not in LAYERS:
+            raise InputError("--layers", "layer", "names among " + ", ".join(LAYERS), got=layer)
+    im = model.scene.image
+    try:
+        src = rasterio.open(raster_path)
+    except rasterio.errors.RasterioIOError as exc:
+        raise InputError(raster_path, "(file)", "a readable raster",
+                         got=str(exc).split("\n")[0]) from None
+    with src:
+        if (src.height, src.width) != (im.lines, im.columns):
+            raise InputError(raster_path, "size", f"{im.lines} lines x {im.columns} columns as "
+                             "the scene says", got=f"{src.height} x {src.width}")
+        bands = list(range(1, src.count + 1))
+        complex_src = np.issubdtype(np.dtype(src.dtypes[0]), np.complexfloating)
+        dtype = "complex64" if complex_src and not amplitude else "float32"
+        n_out = len(bands) + (2 if "lut" in layers else 0) + (1 if "incidence" in layers else 0)
+        if dtype == "complex64" and n_out > len(bands):
+            raise InputError("--layers", "layers", "--amplitude with complex input (layers are real)")
+        descriptions = [src.descriptions[b - 1] or f"band {b}" for b in bands]
+        if "lut" in layers:
+            descriptions += ["line", "column"]
+        if "incidence" in layers:
+            descriptions += ["local_incidence_deg"]
+        profile = dict(driver="GTiff", width=grid.width, height=grid.height, count=n_out,
+                       dtype=dtype, crs=grid.crs.to_wkt(), transform=grid.transform,
+                       nodata=float("nan") if dtype == "float32" else None, tiled=True,
+                       blockxsize=256, blockysize=256, compress="deflate", predictor=1,
+                       BIGTIFF="IF_SAFER")
+        tiles = list(grid.tiles(tile_size))
+        data_px = foot_px = 0
+        if coverage(model, grid, dem)[0] == 0.0:
+            raise InputError(out_path, "footprint", "output pixels inside the image footprint "
+                             "(the grid, the image and the DEM do not overlap)")
+        with atomic_path(out_path, suffix=".tif") as tmp:
+            with rasterio.open(tmp, "w", **profile) as dst:
+                from rasterio.windows import Window
+                for k, tile in enumerate(tiles):
+                    line, col, inc = geocode_tile(model, grid, tile, dem,
+                                                  want_incidence="incidence" in layers)
+                    img = remap_tile(src, bands, line, col, resampling, amplitude, multilook)
+                    extra = []
+                    if "lut" in layers:
+                        extra += [line.astype(np.float32), col.astype(np.float32)]
+                    if "incidence" in layers:
+                        extra.append(inc.astype(np.float32))
+                    block = np.concatenate([img, np.stack(extra)]) if extra else img
+                    dst.write(block.astype(dtype),
+                              window=Window(tile.col0, tile.row0, tile.cols, tile.rows))
+                    valid = np.isfinite(line)
+                    foot_px += int(valid.sum())
+                    data_px += int(np.isfinite(img[0]).sum()) if img.size else 0
+                    if progress is not None:
+                        progress(k + 1, len(tiles))
+                for i, d in enumerate(descriptions, start=1):
+                    dst.set_band_description(i, d)
+                dst.update_tags(**(tags or {}))
+                levels = [f for f in (2, 4, 8, 16, 32, 64) if max(grid.width, grid.height) / f >= 256]
+                if levels:
+                    dst.build_overviews(levels, Resampling.average)
+                    dst.update_tags(ns="rio_overview", resampling="average")
+    return OrthoSummary(grid, data_px, foot_px)

@@ -1,0 +1,128 @@
+"""Layer 5: orthorectification. Ramps in, (line, column) out: an independent projection of each
+output pixel centre (rasterio's own centre convention, pyproj, an analytic DEM plane) must be
+what the orthoimage holds; this catches every half-pixel and corner/centre slip."""
+
+import numpy as np
+import pytest
+import rasterio
+from rasterio.transform import from_origin
+
+from sargeo import models, ortho, synthetic
+from sargeo.errors import InputError
+from sargeo.geodesy import from_ecef, geodetic_to_ecef, transform_xy, utm_crs
+from sargeo.io.raster import read_dem
+from sargeo.orientation import SceneCorrection
+from sargeo.projection import image_to_ground
+
+LINES, COLS = 1200, 1600
+SLOPE_X, SLOPE_Y, H0, DEM_PX = 0.05, -0.03, 300.0, 10.0
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ortho")
+    sc = synthetic.airborne_scene(lines=LINES, columns=COLS, doppler_hz=(-322.0,),
+                                  near_range_m=3400.0)
+    centre = image_to_ground(models.SensorModel(sc, "rd"), [LINES / 2], [COLS / 2],
+                             height=H0).ecef
+    lon, lat, _ = from_ecef(centre)
+    crs = utm_crs(lon[0], lat[0])
+    x0, y0 = transform_xy(lon, lat, "EPSG:4326", crs)
+    tr = from_origin(float(x0[0]) - 2500, float(y0[0]) + 2500, DEM_PX, DEM_PX)
+    cols, rows = np.meshgrid(np.arange(500), np.arange(500))
+    h = H0 + SLOPE_X * cols * DEM_PX + SLOPE_Y * rows * DEM_PX
+    with rasterio.open(d / "dem.tif", "w", driver="GTiff", width=500, height=500, count=1,
+                       dtype="float64", crs=crs.to_wkt(), transform=tr) as ds:
+        ds.write(h[None])
+    ll, cc = np.meshgrid(np.arange(LINES, dtype=np.float32), np.arange(COLS, dtype=np.float32),
+                         indexing="ij")
+    with rasterio.open(d / "ramp.tif", "w", driver="GTiff", width=COLS, height=LINES, count=2,
+                       dtype="float32", crs=crs.to_wkt(),
+                       transform=from_origin(0, 0, 1, 1)) as ds:
+        ds.write(np.stack([ll, cc]))
+    return d, sc, crs, tr
+
+
+def expected(model, out_path, crs, dem_tr):
+    """(line, column) of every output pixel centre, computed without sargeo's grid code."""
+    with rasterio.open(out_path) as ds:
+        data = ds.read()
+        t = ds.transform
+        r, c = np.meshgrid(np.arange(ds.height), np.arange(ds.width), indexing="ij")
+        xs, ys = rasterio.transform.xy(t, r.ravel(), c.ravel(), offset="center")
+    xs, ys = np.asarray(xs), np.asarray(ys)
+    lon, lat = transform_xy(xs, ys, crs, "EPSG:4326")
+    # the DEM plane through its pixel centres
+    h = H0 + SLOPE_X * (xs - (dem_tr.c + DEM_PX / 2)) + SLOPE_Y * ((dem_tr.f - DEM_PX / 2) - ys)
+    p = model.ground_to_image(geodetic_to_ecef(np.radians(lat), np.radians(lon), h))
+    return data, p.line.reshape(data.shape[1:]), p.column.reshape(data.shape[1:])
+
+
+@pytest.mark.parametrize("corrected", [False, True])
+def test_ramps_come_out_as_the_geolocation(setup, tmp_path, corrected):
+    d, sc, crs, dem_tr = setup
+    corr = SceneCorrection(t_ref_s=8.0, a=(3.0, 0.02), b=(-2.0, 0.0), c=(1.0, 0.0),
+                           f=(np.radians(0.3), 0.0), g=(np.radians(-0.2), 0.0), dx0_px=0.4,
+                           dy0_px=-7.3) if corrected else None
+    model = models.SensorModel(sc, "rcd", corr)
+    dem = read_dem(d / "dem.tif")
+    grid = ortho.output_grid(model, dem, 0.7)
+    out = tmp_path / "o.tif"
+    ortho.orthorectify(model, d / "ramp.tif", dem, grid, out, "bilinear", tile_size=300)
+    data, line, col = expected(model, out, crs, dem_tr)
+    inside = (line >= 0) & (line <= LINES - 1) & (col >= 0) & (col <= COLS - 1)
+    outside = ~((line >= -0.5) & (line <= LINES - 0.5) & (col >= -0.5) & (col <= COLS - 0.5))
+    ok = np.isfinite(data[0])
+    assert inside.sum() > 0.3 * inside.size
+    assert np.all(ok[inside]), "pixels inside the footprint must be data"
+    assert not np.any(ok[outside]), "pixels outside the footprint must be nodata"
+    el = np.abs(data[0][inside] - line[inside])
+    ec = np.abs(data[1][inside] - col[inside])
+    assert el.max() < 0.05 and ec.max() < 0.05
+    assert el.mean() < 0.01 and ec.mean() < 0.01
+    with rasterio.open(out) as ds:
+        assert ds.crs is not None and np.isnan(ds.nodata)
+        assert ds.overviews(1), "overviews expected"
+        assert ds.profile["tiled"]
+
+
+def test_lut_layer_and_partial_dem(setup, tmp_path):
+    d, sc, crs, dem_tr = setup
+    model = models.SensorModel(sc, "rd")
+    dem = read_dem(d / "dem.tif")
+    # a DEM with a hole: those pixels must be nodata, the rest untouched
+    holed = type(dem)(dem.heights_m.copy(), dem.transform, dem.crs)
+    holed.heights_m[246:254, 246:254] = np.nan
+    grid = ortho.output_grid(model, dem, 2.0)
+    out = tmp_path / "o.tif"
+    ortho.orthorectify(model, d / "ramp.tif", holed, grid, out, "nearest", layers=("lut",))
+    frac, cov = ortho.coverage(model, grid, holed)
+    assert 0 < cov < 1
+    data, line, col = expected(model, out, crs, dem_tr)
+    assert data.shape[0] == 4
+    ok = np.isfinite(data[2])
+    assert np.abs(data[2][ok] - line[ok]).max() < 1e-3
+    assert np.abs(data[3][ok] - col[ok]).max() < 1e-3
+    # nearest neighbour: an integer ramp value of a pixel within half a pixel (OpenCV rounds
+    # map positions to 1/32 px)
+    assert np.all(data[0][ok] == np.round(data[0][ok]))
+    assert np.abs(data[0][ok] - line[ok]).max() <= 0.5 + 1 / 32
+
+
+def test_bad_inputs(setup, tmp_path):
+    d, sc, crs, _ = setup
+    model = models.SensorModel(sc, "rd")
+    dem = read_dem(d / "dem.tif")
+    grid = ortho.output_grid(model, dem, 2.0)
+    wrong = tmp_path / "wrong.tif"
+    with rasterio.open(wrong, "w", driver="GTiff", width=10, height=10, count=1,
+                       dtype="float32") as ds:
+        ds.write(np.zeros((1, 10, 10), np.float32))
+    with pytest.raises(InputError, match="lines x"):
+        ortho.orthorectify(model, wrong, dem, grid, tmp_path / "x.tif")
+    far = ortho.output_grid(model, dem, 2.0, bounds=(100000.0, 100000.0, 101000.0, 101000.0))
+    with pytest.raises(InputError, match="overlap"):
+        ortho.orthorectify(model, d / "ramp.tif", dem, far, tmp_path / "y.tif")
+    assert not (tmp_path / "x.tif").exists() and not (tmp_path / "y.tif").exists()
+    with pytest.raises(InputError):
+        ortho.orthorectify(model, tmp_path / "missing.tif", dem, grid, tmp_path / "z.tif")
