@@ -282,8 +282,12 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
         if layer not in LAYERS:
             raise InputError("--layers", "layer", "names among " + ", ".join(LAYERS), got=layer)
     im = model.scene.image
+    import warnings
     try:
-        src = rasterio.open(raster_path)
+        with warnings.catch_warnings():
+            # radar-geometry images have no map georeferencing, by design
+            warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
+            src = rasterio.open(raster_path)
     except rasterio.errors.RasterioIOError as exc:
         raise InputError(raster_path, "(file)", "a readable raster",
                          got=str(exc).split("\n")[0]) from None
