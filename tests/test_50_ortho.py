@@ -126,3 +126,50 @@ def test_bad_inputs(setup, tmp_path):
     assert not (tmp_path / "x.tif").exists() and not (tmp_path / "y.tif").exists()
     with pytest.raises(InputError):
         ortho.orthorectify(model, tmp_path / "missing.tif", dem, grid, tmp_path / "z.tif")
+
+
+def test_ortho_of_a_rendered_scene_lands_on_the_reflectivity_truth(setup, tmp_path):
+    """Forward-rendered image (radar pixel -> DEM -> reflectivity) orthorectified backward:
+    phase correlation with the reflectivity map on the output grid finds no shift."""
+    import cv2
+    from sargeo.geodesy import enu_basis, geodetic
+    from sargeo.render import reflectivity, render_amplitude
+    d, _, crs, dem_tr = setup
+    sc = synthetic.airborne_scene(lines=700, columns=800, doppler_hz=(-322.0,),
+                                  near_range_m=3500.0)
+    model = models.SensorModel(sc, "rcd")
+    dem = read_dem(d / "dem.tif")
+    centre = image_to_ground(model, [350.0], [400.0], dem=dem).ecef[0]
+    amp = render_amplitude(model, dem, centre, seed=3, looks=8)
+    img = tmp_path / "img.tif"
+    with rasterio.open(img, "w", driver="GTiff", width=sc.image.columns, height=sc.image.lines,
+                       count=1, dtype="float32", crs=crs.to_wkt(),
+                       transform=from_origin(0, 0, 1, 1)) as ds:
+        ds.write(amp[None])
+    grid = ortho.output_grid(model, dem, 0.5)
+    out = tmp_path / "o.tif"
+    ortho.orthorectify(model, img, dem, grid, out)
+    with rasterio.open(out) as ds:
+        a = ds.read(1)
+        t = ds.transform
+    r, c = np.meshgrid(np.arange(a.shape[0]), np.arange(a.shape[1]), indexing="ij")
+    xs, ys = rasterio.transform.xy(t, r.ravel(), c.ravel(), offset="center")
+    lon, lat = transform_xy(np.asarray(xs), np.asarray(ys), crs, "EPSG:4326")
+    h = dem.sample_geodetic(lon, lat)
+    p = geodetic_to_ecef(np.radians(lat), np.radians(lon), h)
+    g0 = geodetic(centre)[0]
+    enu = (p - centre) @ enu_basis(g0[0], g0[1]).T
+    truth = np.sqrt(reflectivity(enu[:, 0], enu[:, 1], 3)).reshape(a.shape)
+    # the largest centred window that is all data
+    ok = np.isfinite(a)
+    rr, cc = np.flatnonzero(ok.any(1)), np.flatnonzero(ok.any(0))
+    r0, r1, c0, c1 = rr[0], rr[-1] + 1, cc[0], cc[-1] + 1
+    while not ok[r0:r1, c0:c1].all():
+        dr, dc = max(1, (r1 - r0) // 40), max(1, (c1 - c0) // 40)
+        r0, r1, c0, c1 = r0 + dr, r1 - dr, c0 + dc, c1 - dc
+    win = (slice(r0, r1), slice(c0, c1))
+    assert ok[win].all() and a[win].size > 10000
+    shift, response = cv2.phaseCorrelate(truth[win].astype(np.float64),
+                                         a[win].astype(np.float64))
+    assert response > 0.05
+    assert np.hypot(*shift) < 0.1, shift
