@@ -3,7 +3,7 @@
   sargeo ortho SCENE --dem DEM --out ORTHO.tif [--raster IMG] [--orientation O]
                [--model M] [--resolution M] [--crs C|auto] [--bounds XMIN YMIN XMAX YMAX]
                [--resampling nearest|bilinear|cubic|lanczos] [--layers lut,incidence]
-               [--amplitude] [--multilook] [--geoid-offset-m H] [--quicklook PNG]
+               [--amplitude] [--multilook] [--exact] [--geoid-offset-m H] [--quicklook PNG]
 
 DEM heights are taken as ellipsoidal (WGS84); give --geoid-offset-m (the geoid undulation)
 for a DEM of orthometric heights. Output: tiled, deflate-compressed GeoTIFF with overviews,
@@ -37,6 +37,9 @@ def add_arguments(p):
     p.add_argument("--geoid-offset-m", type=float, default=0.0,
                    help="added to DEM heights to make them ellipsoidal")
     p.add_argument("--tile-size", type=int, default=512)
+    p.add_argument("--exact", action="store_true",
+                   help="solve the geometry at every pixel (default: exact on a coarse grid at "
+                        "three heights, interpolated, checked per tile to 0.01 px)")
     p.add_argument("--quicklook", help="also write a PNG quick look")
     add_model_args(p)
 
@@ -80,7 +83,7 @@ def run(args) -> int:
     bar = _Progress()
     summary = orthorectify(model, raster, dem, grid, args.out, args.resampling, layers,
                            args.amplitude, args.tile_size, tags, multilook=args.multilook,
-                           progress=bar)
+                           exact=args.exact, progress=bar)
     bar.close()
     log.info("%d data pixels of %d written to %s", summary.data_pixels, grid.width * grid.height,
              args.out)

@@ -524,3 +524,57 @@ def trajectory_many(tr, times):
         for q in range(9):
             out[i, q] = r[q]
     return out
+
+
+@nb.njit(cache=True, parallel=True, nogil=True)
+def bilinear_nodes(node_r, node_c, vals, rows, cols):
+    """Bilinear interpolation of node values ``vals`` (L, nr, nc), given at integer pixel rows
+    ``node_r`` and columns ``node_c`` (increasing), to every pixel of a rows x cols block."""
+    nl, nr, nc = vals.shape
+    out = np.empty((nl, rows, cols))
+    cj = np.empty(cols, dtype=np.int64)
+    cw = np.empty(cols)
+    j = 0
+    for k in range(cols):
+        while j < nc - 2 and node_c[j + 1] <= k:
+            j += 1
+        cj[k] = j
+        cw[k] = (k - node_c[j]) / (node_c[j + 1] - node_c[j])
+    for i in nb.prange(rows):
+        q = 0
+        while q < nr - 2 and node_r[q + 1] <= i:
+            q += 1
+        rw = (i - node_r[q]) / (node_r[q + 1] - node_r[q])
+        for k in range(cols):
+            j = cj[k]
+            w = cw[k]
+            for L in range(nl):
+                a = vals[L, q, j] * (1.0 - w) + vals[L, q, j + 1] * w
+                b = vals[L, q + 1, j] * (1.0 - w) + vals[L, q + 1, j + 1] * w
+                out[L, i, k] = a * (1.0 - rw) + b * rw
+    return out
+
+
+@nb.njit(cache=True, parallel=True, nogil=True)
+def bilinear_sample(img, c, r):
+    """Bilinear samples of ``img`` at pixel-centre based (column, row) positions (any shape,
+    flattened); NaN outside the grid of pixel centres (the last row/column included)."""
+    rows, cols = img.shape
+    cf = c.ravel()
+    rf = r.ravel()
+    out = np.empty(cf.size)
+    for i in nb.prange(cf.size):
+        x = cf[i]
+        y = rf[i]
+        if not (x >= 0.0 and y >= 0.0 and x <= cols - 1 and y <= rows - 1):
+            out[i] = math.nan
+            continue
+        j = min(int(x), cols - 2) if cols > 1 else 0
+        k = min(int(y), rows - 2) if rows > 1 else 0
+        fx = x - j
+        fy = y - k
+        j1 = min(j + 1, cols - 1)
+        k1 = min(k + 1, rows - 1)
+        out[i] = ((1 - fy) * ((1 - fx) * img[k, j] + fx * img[k, j1])
+                  + fy * ((1 - fx) * img[k1, j] + fx * img[k1, j1]))
+    return out.reshape(c.shape)

@@ -132,6 +132,86 @@ def geocode_tile(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
     return line, col, inc
 
 
+def _nodes(n: int, step: int) -> np.ndarray:
+    return np.unique(np.concatenate([np.arange(0, n, step), [n - 1]])).astype(np.int64)
+
+
+def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
+                      step: int = 8, tolerance_px: float = 0.01, checks: int = 64,
+                      rng=None):
+    """(line, column, max checked error in px) of every pixel of ``tile``, from the exact
+    solution on a coarse node grid (every ``step`` pixels) at three height levels, bilinear in
+    the map and quadratic in height. The interpolation is checked against the exact solution
+    at ``checks`` random pixels (and the tile's corners); above ``tolerance_px`` the tile is
+    computed exactly (:func:`geocode_tile`) and the returned error is 0."""
+    from . import kernels
+    if min(tile.rows, tile.cols) < 2 * step:
+        line, col, _ = geocode_tile(model, grid, tile, dem)
+        return line, col, 0.0
+    nr, nc = _nodes(tile.rows, step), _nodes(tile.cols, step)
+    rr, cc = np.meshgrid(tile.row0 + nr, tile.col0 + nc, indexing="ij")
+    x, y = pixel_centres(grid.transform, rr.ravel(), cc.ravel())
+    lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
+    dx, dy = transform_xy(lon, lat, "EPSG:4326", dem.crs)
+    dcol, drow = dem.index_of(dx, dy)
+    idx = kernels.bilinear_nodes(nr, nc, np.stack([dcol, drow]).reshape(2, nr.size, nc.size),
+                                 tile.rows, tile.cols)
+    h = dem.sample_index(idx[0], idx[1])
+    if not np.isfinite(h).any():
+        nan = np.full((tile.rows, tile.cols), np.nan)
+        return nan, nan.copy(), 0.0
+    hmin, hmax = float(np.nanmin(h)), float(np.nanmax(h))
+    levels = np.array([hmin - 1.0, 0.5 * (hmin + hmax), hmax + 1.0])
+    la, lo = np.radians(lat), np.radians(lon)
+    vals = np.empty((6, nr.size, nc.size))
+    for k, hk in enumerate(levels):
+        p = model.ground_to_image(geodetic_to_ecef(la, lo, np.full(la.shape, hk)))
+        vals[k] = np.where(p.valid, p.line, np.nan).reshape(nr.size, nc.size)
+        vals[3 + k] = np.where(p.valid, p.column, np.nan).reshape(nr.size, nc.size)
+    lut = kernels.bilinear_nodes(nr, nc, vals, tile.rows, tile.cols)
+    h0, h1, h2 = levels
+    w0 = (h - h1) * (h - h2) / ((h0 - h1) * (h0 - h2))
+    w1 = (h - h0) * (h - h2) / ((h1 - h0) * (h1 - h2))
+    w2 = (h - h0) * (h - h1) / ((h2 - h0) * (h2 - h1))
+    line = w0 * lut[0] + w1 * lut[1] + w2 * lut[2]
+    col = w0 * lut[3] + w1 * lut[4] + w2 * lut[5]
+    im = model.scene.image
+    inside = ((line >= -0.5) & (line <= im.lines - 0.5) & (col >= -0.5)
+              & (col <= im.columns - 0.5))
+    line = np.where(inside, line, np.nan)
+    col = np.where(inside, col, np.nan)
+    # check against the exact solution
+    rng = rng or np.random.default_rng(tile.row0 * 7919 + tile.col0)
+    pr = np.concatenate([[0, 0, tile.rows - 1, tile.rows - 1], rng.integers(0, tile.rows, checks)])
+    pc = np.concatenate([[0, tile.cols - 1, 0, tile.cols - 1], rng.integers(0, tile.cols, checks)])
+    xs, ys = pixel_centres(grid.transform, tile.row0 + pr, tile.col0 + pc)
+    lon_s, lat_s = transform_xy(xs, ys, grid.crs, "EPSG:4326")
+    h_s = dem.sample_geodetic(lon_s, lat_s)
+    ex = model.ground_to_image(geodetic_to_ecef(np.radians(lat_s), np.radians(lon_s),
+                                                np.nan_to_num(h_s)))
+    ex_in = (ex.valid & np.isfinite(h_s) & (ex.line >= -0.5) & (ex.line <= im.lines - 0.5)
+             & (ex.column >= -0.5) & (ex.column <= im.columns - 0.5))
+    got = np.isfinite(line[pr, pc])
+    both = ex_in & got
+    err = 0.0
+    if both.any():
+        err = float(max(np.abs(line[pr, pc][both] - ex.line[both]).max(),
+                        np.abs(col[pr, pc][both] - ex.column[both]).max()))
+    # where only one of the two calls a pixel inside, the exact position must be at the
+    # image border (the interpolated one then differs from it by no more than the tolerance)
+    one = ex_in != got
+    if one.any():
+        el, ec = ex.line[one], ex.column[one]
+        edge = ((np.abs(el + 0.5) < 0.05) | (np.abs(el - im.lines + 0.5) < 0.05)
+                | (np.abs(ec + 0.5) < 0.05) | (np.abs(ec - im.columns + 0.5) < 0.05))
+        if not np.all(edge & ex.valid[one]):
+            err = np.inf
+    if err > tolerance_px:
+        line, col, _ = geocode_tile(model, grid, tile, dem)
+        return line, col, 0.0
+    return line, col, err
+
+
 def _local_incidence(model, grid, x, y, h, ecef, t, inside):
     """Angle between the terrain normal (from DEM slopes on the output grid, map axes taken as
     east/north) and the direction to the sensor."""
@@ -244,6 +324,7 @@ class OrthoSummary:
     grid: OutputGrid
     data_pixels: int
     footprint_pixels: int
+    max_interpolation_error_px: float = 0.0
 
 
 def coverage(model: SensorModel, grid: OutputGrid, dem: Dem, samples: int = 64):
@@ -268,6 +349,7 @@ def coverage(model: SensorModel, grid: OutputGrid, dem: Dem, samples: int = 64):
 def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, out_path,
                  resampling: str = "bilinear", layers=(), amplitude: bool = False,
                  tile_size: int = 512, tags: Optional[dict] = None, multilook: bool = False,
+                 exact: bool = False,
                  progress: Optional[Callable] = None) -> OrthoSummary:
     """Write the orthoimage of ``raster_path`` on ``grid`` to ``out_path`` (tiled, compressed
     GeoTIFF with overviews, NaN nodata), atomically. ``layers``: extra bands ``lut`` (line and
@@ -309,10 +391,11 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
         profile = dict(driver="GTiff", width=grid.width, height=grid.height, count=n_out,
                        dtype=dtype, crs=grid.crs.to_wkt(), transform=grid.transform,
                        nodata=float("nan") if dtype == "float32" else None, tiled=True,
-                       blockxsize=256, blockysize=256, compress="deflate", predictor=1,
-                       BIGTIFF="IF_SAFER")
+                       blockxsize=256, blockysize=256, compress="deflate", zlevel=1,
+                       num_threads="ALL_CPUS", BIGTIFF="IF_SAFER")
         tiles = list(grid.tiles(tile_size))
         data_px = foot_px = 0
+        max_err = 0.0
         if coverage(model, grid, dem)[0] == 0.0:
             raise InputError(out_path, "footprint", "output pixels inside the image footprint "
                              "(the grid, the image and the DEM do not overlap)")
@@ -320,8 +403,13 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
             with rasterio.open(tmp, "w", **profile) as dst:
                 from rasterio.windows import Window
                 for k, tile in enumerate(tiles):
-                    line, col, inc = geocode_tile(model, grid, tile, dem,
-                                                  want_incidence="incidence" in layers)
+                    if not exact and "incidence" not in layers:
+                        line, col, err = geocode_tile_fast(model, grid, tile, dem)
+                        inc = None
+                        max_err = max(max_err, err)
+                    else:
+                        line, col, inc = geocode_tile(model, grid, tile, dem,
+                                                      want_incidence="incidence" in layers)
                     img = remap_tile(src, bands, line, col, resampling, amplitude, multilook)
                     extra = []
                     if "lut" in layers:
@@ -343,4 +431,6 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
                 if levels:
                     dst.build_overviews(levels, Resampling.average)
                     dst.update_tags(ns="rio_overview", resampling="average")
-    return OrthoSummary(grid, data_px, foot_px)
+    if not exact:
+        log.info("interpolated geometry: largest checked interpolation error %.4f px", max_err)
+    return OrthoSummary(grid, data_px, foot_px, max_err)

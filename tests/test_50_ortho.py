@@ -58,8 +58,9 @@ def expected(model, out_path, crs, dem_tr):
     return data, p.line.reshape(data.shape[1:]), p.column.reshape(data.shape[1:])
 
 
+@pytest.mark.parametrize("exact", [False, True], ids=["interpolated", "exact"])
 @pytest.mark.parametrize("corrected", [False, True])
-def test_ramps_come_out_as_the_geolocation(setup, tmp_path, corrected):
+def test_ramps_come_out_as_the_geolocation(setup, tmp_path, corrected, exact):
     d, sc, crs, dem_tr = setup
     corr = SceneCorrection(t_ref_s=8.0, a=(3.0, 0.02), b=(-2.0, 0.0), c=(1.0, 0.0),
                            f=(np.radians(0.3), 0.0), g=(np.radians(-0.2), 0.0), dx0_px=0.4,
@@ -68,10 +69,14 @@ def test_ramps_come_out_as_the_geolocation(setup, tmp_path, corrected):
     dem = read_dem(d / "dem.tif")
     grid = ortho.output_grid(model, dem, 0.7)
     out = tmp_path / "o.tif"
-    ortho.orthorectify(model, d / "ramp.tif", dem, grid, out, "bilinear", tile_size=300)
+    summary = ortho.orthorectify(model, d / "ramp.tif", dem, grid, out, "bilinear",
+                                 tile_size=300, exact=exact)
+    assert summary.max_interpolation_error_px <= 0.01
     data, line, col = expected(model, out, crs, dem_tr)
     inside = (line >= 0) & (line <= LINES - 1) & (col >= 0) & (col <= COLS - 1)
-    outside = ~((line >= -0.5) & (line <= LINES - 0.5) & (col >= -0.5) & (col <= COLS - 0.5))
+    m = 0.0 if exact else 0.01  # interpolated positions may cross the border by their error
+    outside = ~((line >= -0.5 - m) & (line <= LINES - 0.5 + m) & (col >= -0.5 - m)
+                & (col <= COLS - 0.5 + m))
     ok = np.isfinite(data[0])
     assert inside.sum() > 0.3 * inside.size
     assert np.all(ok[inside]), "pixels inside the footprint must be data"
@@ -91,7 +96,7 @@ def test_lut_layer_and_partial_dem(setup, tmp_path):
     model = models.SensorModel(sc, "rd")
     dem = read_dem(d / "dem.tif")
     # a DEM with a hole: those pixels must be nodata, the rest untouched
-    holed = type(dem)(dem.heights_m.copy(), dem.transform, dem.crs)
+    holed = type(dem)(np.ascontiguousarray(dem.heights_m.copy()), dem.transform, dem.crs)
     holed.heights_m[246:254, 246:254] = np.nan
     grid = ortho.output_grid(model, dem, 2.0)
     out = tmp_path / "o.tif"

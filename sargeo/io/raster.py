@@ -32,36 +32,30 @@ class Dem:
             lon, lat)
         return self.sample(np.asarray(x), np.asarray(y))
 
-    def sample(self, x, y) -> np.ndarray:
-        """Bilinear height at map coordinates of the DEM's CRS."""
+    def index_of(self, x, y):
+        """Pixel-centre based (column, row) indices of map coordinates of the DEM's CRS."""
         inv = ~self.transform
-        a, b, c, d, e, f = inv.a, inv.b, inv.c, inv.d, inv.e, inv.f
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
-        col, row = a * x + b * y + c, d * x + e * y + f
+        col = inv.a * x + inv.b * y + inv.c
+        row = inv.d * x + inv.e * y + inv.f
         # corner-based (col, row) -> pixel-centre based indices
-        c = np.asarray(col) - 0.5
-        r = np.asarray(row) - 0.5
-        rows, cols = self.heights_m.shape
-        c0 = np.floor(c).astype(np.int64)
-        r0 = np.floor(r).astype(np.int64)
-        fc = c - c0
-        fr = r - r0
-        inside = (c0 >= 0) & (r0 >= 0) & (c0 < cols - 1) & (r0 < rows - 1)
-        # exact edge pixels are inside too
-        edge_c = (c0 == cols - 1) & (fc == 0)
-        edge_r = (r0 == rows - 1) & (fr == 0)
-        c0 = np.where(edge_c, cols - 2, c0)
-        fc = np.where(edge_c, 1.0, fc)
-        r0 = np.where(edge_r, rows - 2, r0)
-        fr = np.where(edge_r, 1.0, fr)
-        inside |= ((c0 >= 0) & (r0 >= 0) & (c0 < cols - 1) & (r0 < rows - 1)) & (edge_c | edge_r)
-        c0c = np.clip(c0, 0, max(cols - 2, 0))
-        r0c = np.clip(r0, 0, max(rows - 2, 0))
-        h = self.heights_m
-        v = ((1 - fr) * ((1 - fc) * h[r0c, c0c] + fc * h[r0c, c0c + 1])
-             + fr * ((1 - fc) * h[r0c + 1, c0c] + fc * h[r0c + 1, c0c + 1]))
-        return np.where(inside, v + self.geoid_offset_m, np.nan)
+        return col - 0.5, row - 0.5
+
+    def sample(self, x, y) -> np.ndarray:
+        """Bilinear height at map coordinates of the DEM's CRS."""
+        c, r = self.index_of(x, y)
+        return self.sample_index(c, r)
+
+    def sample_index(self, c, r) -> np.ndarray:
+        """Bilinear height at pixel-centre based (column, row) indices; NaN outside."""
+        from .. import kernels
+        c = np.ascontiguousarray(np.asarray(c, dtype=float))
+        r = np.ascontiguousarray(np.asarray(r, dtype=float))
+        c, r = np.broadcast_arrays(c, r)
+        h = kernels.bilinear_sample(self.heights_m, np.ascontiguousarray(c),
+                                    np.ascontiguousarray(r))
+        return h + self.geoid_offset_m
 
 
 def pixel_centres(transform, rows, cols):
@@ -80,7 +74,7 @@ def read_dem(path, geoid_offset_m: float = 0.0) -> Dem:
         with rasterio.open(path) as ds:
             if ds.crs is None:
                 raise InputError(path, "crs", "a georeferenced raster (no CRS found)")
-            data = ds.read(1).astype(float)
+            data = np.ascontiguousarray(ds.read(1).astype(float))
             if ds.nodata is not None:
                 data[data == ds.nodata] = np.nan
             try:

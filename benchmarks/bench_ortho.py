@@ -1,0 +1,143 @@
+"""Orthorectification throughput against its floor, and peak memory.
+
+    python benchmarks/bench_ortho.py [--size 10000] [--memory-size 20000]
+
+1. geometry: (line, column) per output pixel, in M pixels/s (pyproj + DEM + compiled Newton);
+2. the whole `orthorectify` of a size x size output (from a 0.31 m x 0.25 m airborne scene over
+   a DEM), in M pixels/s, next to its floor: cv2.remap of the same number of pixels plus an
+   uncompressed GeoTIFF write of the same size;
+3. peak resident memory of an ortho of memory-size x memory-size output pixels (run in a
+   child process so that the measurement is its own).
+"""
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def make_inputs(folder: Path, out_size: int, res: float):
+    import rasterio
+    from rasterio.transform import from_origin
+    from sargeo import synthetic
+    from sargeo.geodesy import from_ecef, transform_xy, utm_crs
+    from sargeo.io.scene_json import write_scene
+    from sargeo.models import SensorModel
+    from sargeo.projection import image_to_ground
+    extent = out_size * res
+    lines = int(extent / 0.31) + 200
+    cols = int(extent / 0.25) + 200
+    sc = synthetic.airborne_scene(lines=lines, columns=cols, doppler_hz=(-322.0,),
+                                  near_range_m=3000.0, heading_deg=0.0)
+    centre = image_to_ground(SensorModel(sc, "rd"), [lines / 2], [cols / 2], height=330.0).ecef
+    lon, lat, _ = from_ecef(centre)
+    crs = utm_crs(lon[0], lat[0])
+    x0, y0 = transform_xy(lon, lat, "EPSG:4326", crs)
+    n = int(extent * 1.6 / 10) + 10
+    tr = from_origin(float(x0[0]) - n * 5, float(y0[0]) + n * 5, 10.0, 10.0)
+    xx, yy = np.meshgrid(np.arange(n) * 10.0, np.arange(n) * 10.0)
+    h = 330 + 40 * np.sin(xx / 400.0) * np.cos(yy / 300.0)
+    with rasterio.open(folder / "dem.tif", "w", driver="GTiff", width=n, height=n, count=1,
+                       dtype="float32", crs=crs.to_wkt(), transform=tr) as ds:
+        ds.write(h[None].astype(np.float32))
+    rng = np.random.default_rng(0)
+    with rasterio.open(folder / "img.tif", "w", driver="GTiff", width=cols, height=lines,
+                       count=1, dtype="float32", tiled=True, blockxsize=512,
+                       blockysize=512) as ds:
+        for r0 in range(0, lines, 2048):
+            rows = min(2048, lines - r0)
+            ds.write(rng.random((1, rows, cols), dtype=np.float32),
+                     window=rasterio.windows.Window(0, r0, cols, rows))
+    write_scene(folder / "scene.json", sc)
+    return sc, crs, (float(x0[0]), float(y0[0]))
+
+
+def run_ortho(folder: Path, out_size: int, res: float, out: Path):
+    from sargeo.io.raster import read_dem
+    from sargeo.io.scene_json import read_scene
+    from sargeo.models import SensorModel
+    from sargeo.ortho import output_grid, orthorectify
+    sc = read_scene(folder / "scene.json")
+    model = SensorModel(sc, "rcd")
+    dem = read_dem(folder / "dem.tif")
+    full = output_grid(model, dem, res)
+    cx = full.transform.c + full.width * res / 2
+    cy = full.transform.f - full.height * res / 2
+    half = out_size * res / 2
+    grid = output_grid(model, dem, res, full.crs, (cx - half, cy - half, cx + half, cy + half))
+    t0 = time.perf_counter()
+    orthorectify(model, folder / "img.tif", dem, grid, out)
+    return grid, time.perf_counter() - t0
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", type=int, default=10000)
+    ap.add_argument("--memory-size", type=int, default=20000)
+    ap.add_argument("--res", type=float, default=0.5)
+    ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.child:
+        folder, size = Path(a.child[0]), int(a.child[1])
+        grid, dt = run_ortho(folder, size, a.res, folder / "mem.tif")
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        print(f"{grid.width} x {grid.height} output: {dt:.1f} s, peak RSS {rss:.0f} MB")
+        return
+    import cv2
+    import rasterio
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        t0 = time.perf_counter()
+        make_inputs(folder, max(a.size, a.memory_size), a.res)
+        print(f"inputs made in {time.perf_counter() - t0:.1f} s")
+        # 1. geometry alone on a 2000 x 2000 block
+        from sargeo.io.raster import read_dem
+        from sargeo.io.scene_json import read_scene
+        from sargeo.models import SensorModel
+        from sargeo.ortho import Tile, geocode_tile, output_grid
+        model = SensorModel(read_scene(folder / "scene.json"), "rcd")
+        dem = read_dem(folder / "dem.tif")
+        grid = output_grid(model, dem, a.res)
+        tile = Tile(grid.height // 2 - 1000, grid.width // 2 - 1000, 2000, 2000)
+        geocode_tile(model, grid, Tile(0, 0, 8, 8), dem)
+        t0 = time.perf_counter()
+        line, col, _ = geocode_tile(model, grid, tile, dem)
+        dt = time.perf_counter() - t0
+        print(f"geometry: {4e6 / dt / 1e6:.2f} M output pixels/s "
+              f"({np.isfinite(line).mean() * 100:.0f} % inside the image)")
+        # 2. whole ortho vs the floor
+        g2, dt = run_ortho(folder, a.size, a.res, folder / "o.tif")
+        npx = g2.width * g2.height
+        src = np.random.default_rng(0).random((4096, 4096), dtype=np.float32)
+        mx = np.random.default_rng(1).uniform(0, 4095, (4096, 4096)).astype(np.float32)
+        my = np.random.default_rng(2).uniform(0, 4095, (4096, 4096)).astype(np.float32)
+        t0 = time.perf_counter()
+        cv2.remap(src, mx, my, cv2.INTER_LINEAR)
+        remap_rate = mx.size / (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        with rasterio.open(folder / "raw.tif", "w", driver="GTiff", width=g2.width,
+                           height=g2.height, count=1, dtype="float32", tiled=True) as ds:
+            block = np.zeros((2048, g2.width), np.float32)
+            for r0 in range(0, g2.height, 2048):
+                rows = min(2048, g2.height - r0)
+                ds.write(block[None, :rows], window=rasterio.windows.Window(0, r0, g2.width, rows))
+        write_rate = npx / (time.perf_counter() - t0)
+        floor = 1.0 / (1.0 / remap_rate + 1.0 / write_rate)
+        print(f"ortho {g2.width} x {g2.height}: {dt:.1f} s = {npx / dt / 1e6:.2f} M pixels/s; "
+              f"floor (cv2.remap {remap_rate / 1e6:.0f} M/s + uncompressed write "
+              f"{write_rate / 1e6:.0f} M/s) {floor / 1e6:.0f} M pixels/s; ratio "
+              f"{floor / (npx / dt):.1f}x")
+        # 3. memory in a child process
+        r = subprocess.run([sys.executable, __file__, "--res", str(a.res), "--child", str(folder),
+                            str(a.memory_size)], capture_output=True, text=True)
+        print("memory:", r.stdout.strip() or r.stderr.strip()[-300:])
+
+
+if __name__ == "__main__":
+    main()
