@@ -6,8 +6,9 @@
 2. the whole `orthorectify` of a size x size output (from a 0.31 m x 0.25 m airborne scene over
    a DEM), in M pixels/s, next to its floor: cv2.remap of the same number of pixels plus an
    uncompressed GeoTIFF write of the same size;
-3. peak resident memory of an ortho of memory-size x memory-size output pixels (run in a
-   child process so that the measurement is its own).
+3. peak resident memory of an ortho of memory-size x memory-size output pixels over the same
+   image (most of that grid is outside the image: nodata), run in a child process so that the
+   measurement is its own.
 """
 
 import argparse
@@ -94,7 +95,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         t0 = time.perf_counter()
-        make_inputs(folder, max(a.size, a.memory_size), a.res)
+        make_inputs(folder, a.size, a.res)
         print(f"inputs made in {time.perf_counter() - t0:.1f} s")
         # 1. geometry alone on a 2000 x 2000 block
         from sargeo.io.raster import read_dem
@@ -109,8 +110,19 @@ def main():
         t0 = time.perf_counter()
         line, col, _ = geocode_tile(model, grid, tile, dem)
         dt = time.perf_counter() - t0
-        print(f"geometry: {4e6 / dt / 1e6:.2f} M output pixels/s "
+        print(f"geometry, exact at every pixel: {4e6 / dt / 1e6:.2f} M output pixels/s "
               f"({np.isfinite(line).mean() * 100:.0f} % inside the image)")
+        from sargeo.ortho import geocode_tile_fast
+        rates, errs = [], []
+        for r0 in range(0, 2000, 500):
+            for c0 in range(0, 2000, 500):
+                t = Tile(tile.row0 + r0, tile.col0 + c0, 500, 500)
+                t0 = time.perf_counter()
+                fl, fc, err = geocode_tile_fast(model, grid, t, dem)
+                rates.append(time.perf_counter() - t0)
+                errs.append(err)
+        print(f"geometry, interpolated and checked: {4e6 / sum(rates) / 1e6:.2f} M output "
+              f"pixels/s, largest checked error {max(errs):.4f} px")
         # 2. whole ortho vs the floor
         g2, dt = run_ortho(folder, a.size, a.res, folder / "o.tif")
         npx = g2.width * g2.height

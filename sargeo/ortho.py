@@ -399,7 +399,9 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
         if coverage(model, grid, dem)[0] == 0.0:
             raise InputError(out_path, "footprint", "output pixels inside the image footprint "
                              "(the grid, the image and the DEM do not overlap)")
-        with atomic_path(out_path, suffix=".tif") as tmp:
+        # GDAL's block cache defaults to 5 % of RAM; bound it so memory does not grow with
+        # the output size
+        with atomic_path(out_path, suffix=".tif") as tmp, rasterio.Env(GDAL_CACHEMAX=256):
             with rasterio.open(tmp, "w", **profile) as dst:
                 from rasterio.windows import Window
                 for k, tile in enumerate(tiles):
