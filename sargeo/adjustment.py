@@ -396,13 +396,12 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
         if bad.size == 0:
             break
         rounds += 1
-        # the worst measurement of each point goes: a blunder spreads into the point's rays
-        seen = set()
-        for k in bad[np.argsort(-norm[bad])]:
-            if p.meas_point[k] not in seen:
-                seen.add(p.meas_point[k])
-                rejected[k] = True
-                active[k] = False
+        # one ray per flagged point goes: the one whose removal leaves the other rays most
+        # consistent (a blunder pulls the point, so the worst residual can sit on a good ray)
+        worst = _leave_one_out(solver, state["x"], state["pts"], active,
+                               np.unique(p.meas_point[bad]), norm)
+        rejected[worst] = True
+        active[worst] = False
         cnt = np.bincount(p.meas_point[active], minlength=len(p.point_ids))
         used &= (cnt >= 2) | (p.control & (cnt >= 1))
         active &= used[p.meas_point]
@@ -468,6 +467,63 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
     return AdjustmentResult(orientation, pts_out, point_sd, vx_all, vy_all, rejected, used,
                             sigma0,
                             it_total, converged, reason, stats)
+
+
+def _leave_one_out(solver, x, pts, active, flagged, norm, iterations=5):
+    """For each flagged point, the active ray whose removal minimises the weighted residual sum
+    of the remaining rays, with the point intersected again from them (orientation fixed).
+    Points with two rays (no control) cannot tell: their larger normalized residual goes."""
+    p = solver.p
+    ks = np.flatnonzero(active & np.isin(p.meas_point, flagged))
+    members: dict = {}
+    for k in ks:
+        members.setdefault(int(p.meas_point[k]), []).append(int(k))
+    vp_point, vp_out, m_vp, m_k = [], [], [], []
+    worst = []
+    for pi, ms in members.items():
+        if len(ms) < 3 and not p.control[pi]:
+            worst.append(ms[int(np.argmax(norm[ms]))])
+            continue
+        for out in ms:
+            v = len(vp_point)
+            vp_point.append(pi)
+            vp_out.append(out)
+            for k in ms:
+                if k != out:
+                    m_vp.append(v)
+                    m_k.append(k)
+    if not vp_point:
+        return np.array(worst, dtype=int)
+    vp_point = np.array(vp_point, dtype=int)
+    vp_out = np.array(vp_out, dtype=int)
+    m_vp = np.array(m_vp, dtype=int)
+    m_k = np.array(m_k, dtype=int)
+    xyz = pts[vp_point].copy()
+    ctrl = np.flatnonzero(p.control[vp_point])
+    wg = (_ground_weight(p.known_ecef[vp_point[ctrl]], p.known_sigma_enu[vp_point[ctrl]])
+          if ctrl.size else None)
+    w = 1.0 / p.meas_sigma[m_k]
+    for it in range(iterations + 1):
+        vx, vy, jp = _residuals_at(solver, x, m_k, xyz[m_vp])
+        r = np.stack([vx, vy], 1) * w[:, None]
+        if it == iterations:
+            break
+        j = jp * w[:, None, None]
+        v = np.zeros((len(vp_point), 3, 3))
+        g = np.zeros((len(vp_point), 3))
+        np.add.at(v, m_vp, np.einsum("kri,krj->kij", j, j))
+        np.add.at(g, m_vp, np.einsum("kri,kr->ki", j, r))
+        if ctrl.size:
+            v[ctrl] += wg
+            g[ctrl] += np.einsum("nij,nj->ni", wg, xyz[ctrl] - p.known_ecef[vp_point[ctrl]])
+        ok = np.linalg.det(v) > 0
+        xyz[ok] -= np.linalg.solve(v[ok], g[ok][..., None])[..., 0]
+    cost = np.zeros(len(vp_point))
+    np.add.at(cost, m_vp, np.sum(r ** 2, axis=1))
+    for pi in np.unique(vp_point):
+        sel = np.flatnonzero(vp_point == pi)
+        worst.append(int(vp_out[sel[np.argmin(cost[sel])]]))
+    return np.array(worst, dtype=int)
 
 
 def _residuals_at(solver, x, ks, xyz):

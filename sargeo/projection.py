@@ -18,7 +18,7 @@ import numpy as np
 
 from .geodesy import geodetic
 from .models import SensorModel
-from .solvers import newton
+from .solvers import newton, newton_bracketed
 
 
 @dataclass(frozen=True, eq=False)
@@ -35,7 +35,7 @@ def _normal(lat, lon):
 
 
 def image_to_ground(model: SensorModel, line, column, height=None, dem=None,
-                    tol_m: float = 1e-6, maxiter: int = 40) -> GroundSolution:
+                    tol_m: float = 1e-6, maxiter: int = 60) -> GroundSolution:
     """Ground points of image coordinates on the ellipsoidal ``height`` (m, scalar or per
     point) or on ``dem`` (:class:`sargeo.io.raster.Dem`)."""
     line = np.atleast_1d(np.asarray(line, dtype=float))
@@ -63,30 +63,48 @@ def image_to_ground(model: SensorModel, line, column, height=None, dem=None,
         dp = r * cosb[idx, None] * (-sn * n1[idx] + c * n2[idx])
         return p, dp
 
-    h0 = np.broadcast_to(np.asarray(height if height is not None else np.nanmean(dem.heights_m),
-                                    dtype=float), (n,))
-    # spherical start: angle at the sensor between nadir and the look vector
     rho_s = np.linalg.norm(s, axis=1)
-    rho_p = rho_s - gs[:, 2] + h0
-    cosg = (rho_s ** 2 + rng ** 2 - rho_p ** 2) / (2.0 * rho_s * rng)
-    theta0 = np.arccos(np.clip(cosg / np.maximum(cosb, 1e-12), -1.0, 1.0))
-    theta0 = np.where(np.isfinite(theta0), np.clip(theta0, 1e-3, np.pi / 2 - 1e-3), np.nan)
 
-    def fun(theta, idx):
-        p, dp = point(theta, idx)
-        g = geodetic(p)
-        dh = np.einsum("ij,ij->i", _normal(g[:, 0], g[:, 1]), dp)
-        if dem is None:
-            return g[:, 2] - h0[idx], dh
-        href = dem.sample_geodetic(np.degrees(g[:, 1]), np.degrees(g[:, 0]))
-        delta = 1e-7
-        p2, _ = point(theta + delta, idx)
-        g2 = geodetic(p2)
-        href2 = dem.sample_geodetic(np.degrees(g2[:, 1]), np.degrees(g2[:, 0]))
-        return g[:, 2] - href, dh - (href2 - href) / delta
+    def theta_at_height(hgt):
+        """Look angle that reaches ellipsoidal height ``hgt`` (spherical start, Newton)."""
+        hgt = np.broadcast_to(np.asarray(hgt, dtype=float), (n,))
+        rho_p = rho_s - gs[:, 2] + hgt
+        cosg = (rho_s ** 2 + rng ** 2 - rho_p ** 2) / (2.0 * rho_s * rng)
+        th0 = np.arccos(np.clip(cosg / np.maximum(cosb, 1e-12), -1.0, 1.0))
+        th0 = np.where(np.isfinite(th0), np.clip(th0, 1e-3, np.pi / 2 - 1e-3), np.nan)
+
+        def fun(theta, idx):
+            p, dp = point(theta, idx)
+            g = geodetic(p)
+            return g[:, 2] - hgt[idx], np.einsum("ij,ij->i", _normal(g[:, 0], g[:, 1]), dp)
+        return newton(fun, th0, tol, maxiter=maxiter, lower=0.0, upper=np.pi / 2)
 
     tol = tol_m / np.maximum(rng, 1.0)
-    res = newton(fun, theta0, tol, maxiter=maxiter, lower=0.0, upper=np.pi / 2)
+    if dem is None:
+        res = theta_at_height(height)
+    else:
+        # the point on the range circle rises monotonically from nadir (theta = 0, below any
+        # terrain unless the range is too short) to the horizon (above it): Newton kept in
+        # the bracket [0, pi/2] by bisection, started at the mean terrain height
+        hmin, hmax = float(np.nanmin(dem.heights_m)), float(np.nanmax(dem.heights_m))
+        lo = np.zeros(n)
+        hi = np.full(n, np.pi / 2)
+        mid = theta_at_height(0.5 * (hmin + hmax) + dem.geoid_offset_m).x
+
+        def fun(theta, idx):
+            p, dp = point(theta, idx)
+            g = geodetic(p)
+            dh = np.einsum("ij,ij->i", _normal(g[:, 0], g[:, 1]), dp)
+            href = dem.sample_geodetic(np.degrees(g[:, 1]), np.degrees(g[:, 0]))
+            delta = 1e-6
+            p2, _ = point(theta + delta, idx)
+            g2 = geodetic(p2)
+            href2 = dem.sample_geodetic(np.degrees(g2[:, 1]), np.degrees(g2[:, 0]))
+            slope = np.where(np.isfinite(href2), (href2 - href) / delta, 0.0)
+            return g[:, 2] - href, dh - slope
+
+        res = newton_bracketed(fun, np.where(np.isfinite(mid), mid, 0.5 * (lo + hi)), lo, hi,
+                               tol, maxiter=maxiter)
     ok = res.converged
     out = np.full((n, 3), np.nan)
     if np.any(ok):

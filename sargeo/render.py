@@ -31,10 +31,11 @@ def reflectivity(east_m, north_m, seed: int = 0) -> np.ndarray:
 
 
 def render_amplitude(model: SensorModel, dem: Dem, origin_ecef, seed: int = 0,
-                     looks: int = 1, chunk: int = 200_000):
-    """(lines, columns) float32 amplitude of the scene of ``model`` over ``dem``, and the
-    ground points (lines, columns, 3) the pixels were rendered from. ``origin_ecef`` fixes the
-    local east/north frame of the reflectivity pattern."""
+                     looks: int = 1, chunk: int = 200_000, pattern_seed: int = 0):
+    """(lines, columns) float32 amplitude of the scene of ``model`` over ``dem``.
+    ``origin_ecef`` fixes the local east/north frame of the reflectivity pattern (the same
+    ground for every scene of a block: same origin and ``pattern_seed``); ``seed`` draws the
+    speckle."""
     im = model.scene.image
     rng = np.random.default_rng(seed)
     g0 = geodetic(np.asarray(origin_ecef, float))[0]
@@ -49,7 +50,7 @@ def render_amplitude(model: SensorModel, dem: Dem, origin_ecef, seed: int = 0,
         p = g.ecef
         ok = g.converged
         enu = (p - origin_ecef) @ r0.T
-        refl = reflectivity(enu[:, 0], enu[:, 1], seed)
+        refl = reflectivity(enu[:, 0], enu[:, 1], pattern_seed)
         # local incidence from DEM slopes around the ground point
         gg = geodetic(np.where(ok[:, None], p, origin_ecef))
         lat, lon = np.degrees(gg[:, 0]), np.degrees(gg[:, 1])

@@ -72,6 +72,11 @@ PRESETS = {
     "small": Preset("small", area_m=3000.0, east_strips=2, west_strips=2, scenes_per_strip=3,
                     lines=3500, columns=8000, dopplers_east_hz=(-322.0, 210.0),
                     dopplers_west_hz=(450.0, -160.0), known_grid=5, tie_points=300),
+    # two overlapping scenes (one east-, one west-flying) small enough to render quickly
+    "pair": Preset("pair", area_m=420.0, east_strips=1, west_strips=1, scenes_per_strip=1,
+                   lines=1400, columns=1500, near_range_m=3300.0, dopplers_east_hz=(-322.0,),
+                   dopplers_west_hz=(210.0,), known_grid=5, tie_points=200,
+                   dem_spacing_m=5.0),
 }
 
 
@@ -147,8 +152,7 @@ def simulate_block(p: Preset, seed: int = 0) -> Block:
     gy = y1 - (np.arange(n) + 0.5) * p.dem_spacing_m
     mx, my = np.meshgrid(gx - cx, gy - cy)
     z = _terrain(rng, p, mx, my)
-    inner = (np.abs(mx) <= half) & (np.abs(my) <= half)
-    lo, hi = z[inner].min(), z[inner].max()
+    lo, hi = z.min(), z.max()
     dem = (p.terrain_m[0] + (z - lo) * (p.terrain_m[1] - p.terrain_m[0]) / (hi - lo))
 
     from .io.raster import Dem
@@ -363,3 +367,55 @@ dy0 = {p.range_bias_px} px (sensor {p.sensor}), Gaussian noise {p.sigma_px} px,
 (fraction {p.blunder_fraction}). The injected values are in truth/errors.json; truth/scenes hold
 the scene metadata under which the noise-free measurements are exact (with dx0, dy0 added).
 """
+
+
+def block_dem(block: Block):
+    """The block's DEM as a :class:`sargeo.io.raster.Dem`."""
+    import pyproj
+    from .io.raster import Dem
+    return Dem(np.ascontiguousarray(block.dem_heights, dtype=float), block.dem_transform,
+               pyproj.CRS.from_user_input(block.dem_crs))
+
+
+def block_origin(block: Block) -> np.ndarray:
+    """ECEF origin of the block's local east/north frame (the centre, on the ellipsoid)."""
+    p = block.preset
+    return geodetic_to_ecef(math.radians(p.centre_lat_deg), math.radians(p.centre_lon_deg), 0.0)
+
+
+def truth_model(block: Block, k: int) -> SensorModel:
+    """The model under which scene ``k``'s noise-free measurements and image are exact."""
+    sc = block.truth_scenes[k]
+    return SensorModel(sc, "rd", block.truth_calibration.replace(
+        t_ref_s=0.5 * (sc.image.first_line_time_s + sc.image.last_line_time_s)))
+
+
+def render_images(block: Block, looks: int = 1, progress=None) -> list:
+    """Amplitude images of every scene, rendered forward with its true geometry over the
+    block's DEM (see :mod:`sargeo.render`)."""
+    from .render import render_amplitude
+    dem = block_dem(block)
+    out = []
+    for k in range(len(block.scenes)):
+        out.append(render_amplitude(truth_model(block, k), dem, block_origin(block),
+                                    seed=block.seed * 1000 + k, looks=looks))
+        if progress is not None:
+            progress(k + 1, len(block.scenes))
+    return out
+
+
+def reflectivity_map(block: Block):
+    """The reflectivity truth on the DEM grid (map geometry)."""
+    from .io.raster import pixel_centres
+    from .render import reflectivity
+    dem = block_dem(block)
+    rows, cols = np.meshgrid(np.arange(dem.heights_m.shape[0]), np.arange(dem.heights_m.shape[1]),
+                             indexing="ij")
+    x, y = pixel_centres(dem.transform, rows, cols)
+    from .geodesy import transform_xy
+    lon, lat = transform_xy(x.ravel(), y.ravel(), dem.crs, "EPSG:4326")
+    p = geodetic_to_ecef(np.radians(lat), np.radians(lon), dem.heights_m.ravel())
+    o = block_origin(block)
+    g = geodetic(o)[0]
+    enu = (p - o) @ enu_basis(g[0], g[1]).T
+    return reflectivity(enu[:, 0], enu[:, 1], 0).reshape(dem.heights_m.shape)

@@ -54,3 +54,43 @@ def newton(fun: Callable, x0, tol: np.ndarray, maxiter: int = 30, lower=None,
         active = active[~done & ~bad]
     x[~conv] = np.nan
     return RootResult(x, conv, iters)
+
+
+def newton_bracketed(fun: Callable, x0, lo, hi, tol, maxiter: int = 60) -> RootResult:
+    """Newton on an increasing function kept inside a bracket [lo, hi] with g(lo) <= 0 <=
+    g(hi): a step that leaves the bracket is replaced by bisection, so every element converges
+    (or is reported) even where the derivative is poor (e.g. a piecewise-bilinear DEM)."""
+    x = np.array(x0, dtype=float, copy=True)
+    a = np.array(lo, dtype=float, copy=True)
+    b = np.array(hi, dtype=float, copy=True)
+    n = x.size
+    tol = np.broadcast_to(np.asarray(tol, dtype=float), x.shape)
+    conv = np.zeros(n, dtype=bool)
+    iters = np.zeros(n, dtype=np.int64)
+    x = np.where((x > a) & (x < b), x, 0.5 * (a + b))
+    active = np.flatnonzero(np.isfinite(x) & np.isfinite(a) & np.isfinite(b))
+    # an element whose bracket holds no sign change has no root: it is not solved
+    if active.size:
+        ga, _ = fun(a[active], active)
+        gb, _ = fun(b[active], active)
+        active = active[(ga <= 0) & (gb >= 0)]
+    for _ in range(maxiter):
+        if active.size == 0:
+            break
+        g, dg = fun(x[active], active)
+        xa = x[active]
+        neg = g < 0
+        a[active] = np.where(neg, xa, a[active])
+        b[active] = np.where(neg, b[active], xa)
+        step = np.where(dg > 0, g / np.where(dg > 0, dg, 1.0), np.nan)
+        xn = xa - step
+        inside = (xn > a[active]) & (xn < b[active])
+        xn = np.where(inside, xn, 0.5 * (a[active] + b[active]))
+        iters[active] += 1
+        bad = ~np.isfinite(g)
+        done = ((np.abs(xn - xa) < tol[active]) | (b[active] - a[active] < tol[active])) & ~bad
+        x[active] = xn
+        conv[active[done]] = True
+        active = active[~done & ~bad]
+    x[~conv] = np.nan
+    return RootResult(x, conv, iters)

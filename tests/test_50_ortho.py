@@ -164,7 +164,7 @@ def test_ortho_of_a_rendered_scene_lands_on_the_reflectivity_truth(setup, tmp_pa
     p = geodetic_to_ecef(np.radians(lat), np.radians(lon), h)
     g0 = geodetic(centre)[0]
     enu = (p - centre) @ enu_basis(g0[0], g0[1]).T
-    truth = np.sqrt(reflectivity(enu[:, 0], enu[:, 1], 3)).reshape(a.shape)
+    truth = np.sqrt(reflectivity(enu[:, 0], enu[:, 1], 0)).reshape(a.shape)
     # the largest centred window that is all data
     ok = np.isfinite(a)
     rr, cc = np.flatnonzero(ok.any(1)), np.flatnonzero(ok.any(0))
