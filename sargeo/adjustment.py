@@ -390,7 +390,9 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
     while converged and opts.robust and rounds < 20:
         vx, vy = state["lin"][0], state["lin"][1]
         comp = np.concatenate([vx[active], vy[active]]) / np.tile(p.meas_sigma[active], 2)
-        s0r = max(1.4826 * np.median(np.abs(comp)), 1e-12)
+        # robust sigma0 of the residuals, floored at half the a-priori sigma: with little
+        # redundancy (two-ray points) residuals are small and a bare MAD would reject good rays
+        s0r = max(1.4826 * np.median(np.abs(comp)), 0.5)
         norm = np.maximum(np.abs(vx), np.abs(vy)) / p.meas_sigma / s0r
         bad = np.flatnonzero(active & (norm > opts.reject_threshold))
         if bad.size == 0:
@@ -420,7 +422,7 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
         lin_r = solver.linearise(state["x"], state["pts"], probe, np.ones(n_meas))
         vx, vy = state["lin"][0], state["lin"][1]
         comp = np.concatenate([vx[active], vy[active]]) / np.tile(p.meas_sigma[active], 2)
-        s0r = max(1.4826 * np.median(np.abs(comp)), 1e-12)
+        s0r = max(1.4826 * np.median(np.abs(comp)), 0.5)
         norm = np.maximum(np.abs(lin_r[0][cand]), np.abs(lin_r[1][cand])) / p.meas_sigma[cand]
         back = cand[norm <= opts.reject_threshold * s0r]
         if back.size == 0:

@@ -73,7 +73,7 @@ def newton_bracketed(fun: Callable, x0, lo, hi, tol, maxiter: int = 60) -> RootR
     if active.size:
         ga, _ = fun(a[active], active)
         gb, _ = fun(b[active], active)
-        active = active[(ga <= 0) & (gb >= 0)]
+        active = active[~(ga > 0) & ~(gb < 0)]  # NaN (off the DEM): sign unknown, kept
     for _ in range(maxiter):
         if active.size == 0:
             break

@@ -178,3 +178,79 @@ def test_ortho_of_a_rendered_scene_lands_on_the_reflectivity_truth(setup, tmp_pa
                                          a[win].astype(np.float64))
     assert response > 0.05
     assert np.hypot(*shift) < 0.1, shift
+
+
+def test_overlapping_scenes_coincide_after_adjustment(tmp_path):
+    """Two overlapping simulated scenes (east- and west-flying), images rendered forward with
+    their true geometry: orthorectified with the adjusted orientation they coincide within
+    0.2 px on their overlap, with the POS orientation they do not."""
+    import cv2
+    from sargeo import adjustment, simulate
+    from sargeo.resection import Priors
+    b = simulate.simulate_block(simulate.preset("pair", lines=900, columns=1100,
+                                                tie_points=1500), seed=3)
+    images = simulate.render_images(b, looks=4)
+    paths = []
+    for sc, im in zip(b.scenes, images):
+        paths.append(tmp_path / f"{sc.id}.tif")
+        with rasterio.open(paths[-1], "w", driver="GTiff", width=im.shape[1], height=im.shape[0],
+                           count=1, dtype="float32", transform=from_origin(0, 0, 1, 1)) as ds:
+            ds.write(im[None])
+    n_p = len(b.point_ids)
+    known = np.full((n_p, 3), np.nan)
+    known[b.known] = b.known_ecef
+    prob = adjustment.BlockProblem(b.scenes, b.point_ids, known, np.tile([0.05, 0.05, 0.08],
+                                                                        (n_p, 1)),
+                                   np.isin(b.point_ids, b.gcp_layouts["15"]), b.meas_point,
+                                   b.meas_scene, b.meas_line, b.meas_column,
+                                   np.full(b.meas_point.size, 0.5))
+    res = adjustment.adjust(prob, adjustment.AdjustmentOptions(self_calibration=True, priors=Priors(
+        pos_sigma_m=5.0, pos_drift_sigma_mps=0.05, att_sigma_deg=0.1,
+        att_drift_sigma_degps=0.01, cal_sigma_px=20.0)))
+    assert res.converged
+    dem = simulate.block_dem(b)
+
+    truth = [simulate.truth_model(b, k) for k in range(2)]
+    g0 = ortho.output_grid(truth[0], dem, 0.5)
+    g1 = ortho.output_grid(truth[1], dem, 0.5, g0.crs)
+    x0 = max(g.transform.c for g in (g0, g1))
+    x1 = min(g.transform.c + g.width * 0.5 for g in (g0, g1))
+    y1 = min(g.transform.f for g in (g0, g1))
+    y0 = max(g.transform.f - g.height * 0.5 for g in (g0, g1))
+    assert x1 > x0 and y1 > y0, "the scenes must overlap"
+    grid = ortho.output_grid(truth[0], dem, 0.5, g0.crs, (x0, y0, x1, y1))
+
+    def ortho_of(k, model):
+        out = tmp_path / f"o{k}.tif"
+        ortho.orthorectify(model, paths[k], dem, grid, out)
+        with rasterio.open(out) as ds:
+            return ds.read(1)
+
+    def shift(a, c):
+        ok = np.isfinite(a) & np.isfinite(c)
+        rr, cc = np.flatnonzero(ok.any(1)), np.flatnonzero(ok.any(0))
+        r0, r1, c0, c1 = rr[0], rr[-1] + 1, cc[0], cc[-1] + 1
+        while not ok[r0:r1, c0:c1].all():
+            dr, dc = max(1, (r1 - r0) // 40), max(1, (c1 - c0) // 40)
+            r0, r1, c0, c1 = r0 + dr, r1 - dr, c0 + dc, c1 - dc
+        assert (r1 - r0) * (c1 - c0) > 20000
+        s, _ = cv2.phaseCorrelate(a[r0:r1, c0:c1].astype(np.float64),
+                                  c[r0:r1, c0:c1].astype(np.float64))
+        return np.array(s)
+
+    # each scene's ortho under the true geometry is where that image belongs; the shift of an
+    # ortho against it is its misplacement (same image, same radiometry: no bias from the
+    # different illumination of east- and west-looking scenes)
+    reference = [ortho_of(k, truth[k]) for k in range(2)]
+
+    def misregistration(orientation):
+        s = [shift(reference[k], ortho_of(k, models.make_model(b.scenes[k], "rcd",
+                                                                orientation)))
+             for k in range(2)]
+        return float(np.hypot(*(s[0] - s[1])))
+
+    adjusted = misregistration(res.orientation)
+    pos = misregistration(None)
+    print("misregistration adjusted %.3f px, POS %.3f px" % (adjusted, pos))
+    assert adjusted < 0.2
+    assert pos > 3 * adjusted and pos > 0.5

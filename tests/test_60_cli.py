@@ -277,3 +277,25 @@ def test_adjust_bad_input(small_block, tmp_path, capsys, case, expect):
     assert code == 2
     assert expect in err and "Traceback" not in err
     assert not (tmp_path / "o.json").exists()
+
+
+def test_ortho_main_job_on_the_sample(tmp_path, capsys):
+    """The README's main job: the bundled scene, image, DEM and orientation."""
+    import rasterio
+    s = SAMPLE / "ortho"
+    out, png = tmp_path / "ortho.tif", tmp_path / "ortho.png"
+    code, _, err = run(capsys, "ortho", s / "scene.json", "--dem", s / "dem.tif", "--orientation",
+                       s / "orientation.json", "--out", out, "--quicklook", png)
+    assert code == 0, err
+    with rasterio.open(out) as ds:
+        a = ds.read(1)
+        tags = ds.tags()
+        assert ds.crs.to_epsg() == 32649 and ds.overviews(1)
+    ok = np.isfinite(a)
+    assert ok.mean() > 0.8
+    assert a[ok].std() > 0.2 * a[ok].mean()  # an image, not a constant
+    assert tags["SARGEO_SCENE"] == "S-01" and tags["SARGEO_MODEL"] == "rcd"
+    assert "ellipsoidal" in tags["SARGEO_HEIGHTS"] and png.stat().st_size > 1000
+    code, _, err = run(capsys, "ortho", s / "scene.json", "--dem", s / "dem.tif", "--crs",
+                       "EPSG:99999999", "--out", tmp_path / "bad.tif")
+    assert code == 2 and "--crs" in err and not (tmp_path / "bad.tif").exists()
