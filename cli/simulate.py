@@ -1,9 +1,10 @@
 """Write a synthetic block with its truth (SPEC section 7 layout).
 
-  sargeo simulate PRESET --out DIR [--seed N] [--blunders FRACTION]
+  sargeo simulate PRESET --out DIR [--seed N] [--blunders FRACTION] [--images [--looks L]]
 
 PRESET ``dengfeng`` is the paper's block (99 airborne X-band scenes in 6 east + 5 west strips);
-``small`` is a 12-scene block for quick tests. DIR/README.md documents the error model.
+``small`` is a 12-scene block for quick tests; ``pair`` two overlapping scenes (one east-,
+one west-flying) small enough to render in a few seconds with --images. DIR/README.md documents the error model.
 """
 
 from __future__ import annotations
@@ -19,6 +20,10 @@ def add_arguments(p):
                    help="fraction of measurements given 15-40 px blunders (default 0)")
     p.add_argument("--noise-px", type=float, default=None,
                    help="measurement noise sigma in px (default 0.5)")
+    p.add_argument("--images", action="store_true",
+                   help="render every scene's amplitude image (forward from radar pixels to the "
+                        "DEM; about 0.1 M pixels/s: use the 'pair' preset for a quick look)")
+    p.add_argument("--looks", type=int, default=1, help="speckle looks of rendered images")
 
 
 def run(args) -> int:
@@ -36,7 +41,14 @@ def run(args) -> int:
     p = preset(args.preset, **kw)
     log.info("simulating preset %s (seed %d)", p.name, args.seed)
     block = simulate_block(p, args.seed)
-    write_block(block, args.out)
+    images = None
+    if args.images:
+        from sargeo.simulate import render_images
+        total = sum(s.image.lines * s.image.columns for s in block.scenes)
+        log.info("rendering %d images (%.1f M pixels)", len(block.scenes), total / 1e6)
+        images = render_images(block, looks=args.looks,
+                               progress=lambda k, n: log.info("rendered %d of %d", k, n))
+    write_block(block, args.out, images)
     log.info("%d scenes, %d points, %d measurements written to %s", len(block.scenes),
              len(block.point_ids), block.meas_point.size, args.out)
     return 0

@@ -296,8 +296,9 @@ def simulate_block(p: Preset, seed: int = 0) -> Block:
                  truth_ecef, known, known_ecef, mp, ms, ml, mc, blunder, layouts, errors)
 
 
-def write_block(block: Block, out_dir) -> None:
-    """Write a block in the SPEC section 7 layout."""
+def write_block(block: Block, out_dir, images=None) -> None:
+    """Write a block in the SPEC section 7 layout; ``images`` (one amplitude array per scene,
+    from :func:`render_images`) go to DIR/images with the reflectivity truth map."""
     from pathlib import Path
     from .io.points_csv import write_csv
     from .io.raster import write_geotiff
@@ -306,9 +307,19 @@ def write_block(block: Block, out_dir) -> None:
     out = Path(out_dir)
     for sub in ("scenes", "truth/scenes"):
         (out / sub).mkdir(parents=True, exist_ok=True)
-    for sc, tr in zip(block.scenes, block.truth_scenes):
+    for k, (sc, tr) in enumerate(zip(block.scenes, block.truth_scenes)):
+        if images is not None:
+            (out / "images").mkdir(exist_ok=True)
+            write_geotiff(out / "images" / f"{sc.id}.tif", images[k][None].astype(np.float32),
+                          None, None, descriptions=["amplitude"])
+            sc = replace(sc, raster=f"../images/{sc.id}.tif", source=None)
+            tr = replace(tr, raster=f"../../images/{tr.id}.tif", source=None)
         write_scene(out / "scenes" / f"{sc.id}.json", sc)
         write_scene(out / "truth" / "scenes" / f"{tr.id}.json", tr)
+    if images is not None:
+        write_geotiff(out / "truth" / "reflectivity.tif",
+                      reflectivity_map(block).astype(np.float32)[None], block.dem_transform,
+                      block.dem_crs, descriptions=["reflectivity (amplitude^2 scale)"])
     write_geotiff(out / "dem.tif", block.dem_heights.astype(np.float32), block.dem_transform,
                   block.dem_crs, tags={"VERTICAL": "ellipsoidal heights (WGS84), metres"},
                   descriptions=["height_m"])

@@ -96,13 +96,17 @@ def write_geotiff(path, data, transform, crs, nodata=None, tags=None,
     if arr.ndim == 2:
         arr = arr[None]
     profile = dict(driver="GTiff", width=arr.shape[2], height=arr.shape[1], count=arr.shape[0],
-                   dtype=arr.dtype, crs=crs, transform=transform, nodata=nodata, tiled=True,
+                   dtype=arr.dtype, nodata=nodata, tiled=True,
                    blockxsize=256, blockysize=256, compress=compress)
+    if crs is not None:  # radar-geometry images have no map georeferencing
+        profile.update(crs=crs, transform=transform)
     if arr.shape[1] < 256 or arr.shape[2] < 256:
         profile.update(tiled=False)
         profile.pop("blockxsize")
         profile.pop("blockysize")
-    with atomic_path(path, suffix=".tif") as tmp:
+    import warnings
+    with atomic_path(path, suffix=".tif") as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
         with rasterio.open(tmp, "w", **profile) as ds:
             ds.write(arr)
             if tags:
