@@ -254,3 +254,30 @@ def test_overlapping_scenes_coincide_after_adjustment(tmp_path):
     print("misregistration adjusted %.3f px, POS %.3f px" % (adjusted, pos))
     assert adjusted < 0.2
     assert pos > 3 * adjusted and pos > 0.5
+
+
+def test_complex_input_stays_complex_or_becomes_amplitude(setup, tmp_path):
+    d, sc, crs, dem_tr = setup
+    ll, cc = np.meshgrid(np.arange(LINES, dtype=np.float32), np.arange(COLS, dtype=np.float32),
+                         indexing="ij")
+    slc = tmp_path / "slc.tif"
+    with rasterio.open(slc, "w", driver="GTiff", width=COLS, height=LINES, count=1,
+                       dtype="complex64", transform=from_origin(0, 0, 1, 1)) as ds:
+        ds.write((ll + 1j * cc)[None].astype(np.complex64))
+    model = models.SensorModel(sc, "rd")
+    dem = read_dem(d / "dem.tif")
+    grid = ortho.output_grid(model, dem, 1.0)
+    out = tmp_path / "c.tif"
+    ortho.orthorectify(model, slc, dem, grid, out)
+    data, line, col = expected(model, out, crs, dem_tr)
+    assert np.iscomplexobj(data)
+    inside = (line >= 0) & (line <= LINES - 1) & (col >= 0) & (col <= COLS - 1)
+    assert np.abs(data[0].real[inside] - line[inside]).max() < 0.05
+    assert np.abs(data[0].imag[inside] - col[inside]).max() < 0.05
+    amp = tmp_path / "a.tif"
+    ortho.orthorectify(model, slc, dem, grid, amp, amplitude=True)
+    with rasterio.open(amp) as ds:
+        a = ds.read(1)
+        assert ds.dtypes[0] == "float32"
+    ok = np.isfinite(a) & inside
+    assert np.abs(a[ok] - np.hypot(line[ok], col[ok])).max() < 0.05
