@@ -166,10 +166,20 @@ class _Solver:
         self.n_p = n_p
         self.by_scene = [np.flatnonzero(problem.meas_scene == s)
                          for s in range(len(problem.scenes))]
+        self._models = {}
         ctrl = problem.control
         self.ctrl_idx = np.flatnonzero(ctrl)
         self.wg = (_ground_weight(problem.known_ecef[ctrl], problem.known_sigma_enu[ctrl])
                    if ctrl.any() else np.zeros((0, 3, 3)))
+
+    def model(self, x, s: int) -> SensorModel:
+        """Scene ``s``'s model under the parameters ``x`` (tables and frames reused)."""
+        corr = self.lay.correction(x, s)
+        base = self._models.get(s)
+        if base is None:
+            base = self._models[s] = SensorModel(self.p.scenes[s], self.lay.kind, corr)
+            return base
+        return base.with_correction(corr)
 
     # -- one linearisation ----------------------------------------------------------------
     def linearise(self, x, pts, active, weights):
@@ -186,9 +196,8 @@ class _Solver:
             idx = idx[active[idx]]
             if idx.size == 0:
                 continue
-            model = SensorModel(p.scenes[s], lay.kind, lay.correction(x, s))
-            r = model.residuals(pts[p.meas_point[idx]], p.meas_line[idx], p.meas_column[idx],
-                                partials=True)
+            r = self.model(x, s).residuals(pts[p.meas_point[idx]], p.meas_line[idx],
+                                           p.meas_column[idx], partials=True)
             vx[idx], vy[idx] = r.v_x, r.v_y
             jo[idx, :, :lay.nc] = r.d_orient
             if lay.self_cal:
@@ -537,9 +546,8 @@ def _residuals_at(solver, x, ks, xyz):
     scenes = p.meas_scene[ks]
     for s in np.unique(scenes):
         sel = np.flatnonzero(scenes == s)
-        model = SensorModel(p.scenes[s], lay.kind, lay.correction(x, s))
-        r = model.residuals(xyz[sel], p.meas_line[ks[sel]], p.meas_column[ks[sel]],
-                            partials=True)
+        r = solver.model(x, s).residuals(xyz[sel], p.meas_line[ks[sel]], p.meas_column[ks[sel]],
+                                         partials=True)
         vx[sel], vy[sel], jp[sel] = r.v_x, r.v_y, r.d_point
     return vx, vy, jp
 

@@ -169,7 +169,16 @@ class SensorModel:
         return prm
 
     def with_correction(self, correction: SceneCorrection) -> "SensorModel":
-        return SensorModel(self.scene, self.kind, correction)
+        """The same scene and model under another correction; cheap when the reference time
+        is unchanged (the trajectory tables and the ENU frame are reused)."""
+        if correction.t_ref_s != self.correction.t_ref_s:
+            return SensorModel(self.scene, self.kind, correction)
+        new = object.__new__(SensorModel)
+        new.__dict__.update(self.__dict__)
+        new.correction = correction
+        new._prm = new._pack(self._prm[kernels.P_RREF])
+        new._nodes = None
+        return new
 
     def doppler_hz(self, range_m) -> np.ndarray:
         if not self.kind.doppler:
