@@ -59,7 +59,7 @@ def make_inputs(folder: Path, out_size: int, res: float):
     return sc, crs, (float(x0[0]), float(y0[0]))
 
 
-def run_ortho(folder: Path, out_size: int, res: float, out: Path):
+def run_ortho(folder: Path, out_size: int, res: float, out: Path, compress="deflate"):
     from sargeo.io.raster import read_dem
     from sargeo.io.scene_json import read_scene
     from sargeo.models import SensorModel
@@ -73,7 +73,7 @@ def run_ortho(folder: Path, out_size: int, res: float, out: Path):
     half = out_size * res / 2
     grid = output_grid(model, dem, res, full.crs, (cx - half, cy - half, cx + half, cy + half))
     t0 = time.perf_counter()
-    orthorectify(model, folder / "img.tif", dem, grid, out)
+    orthorectify(model, folder / "img.tif", dem, grid, out, compress=compress)
     return grid, time.perf_counter() - t0
 
 
@@ -141,10 +141,13 @@ def main():
                 ds.write(block[None, :rows], window=rasterio.windows.Window(0, r0, g2.width, rows))
         write_rate = npx / (time.perf_counter() - t0)
         floor = 1.0 / (1.0 / remap_rate + 1.0 / write_rate)
-        print(f"ortho {g2.width} x {g2.height}: {dt:.1f} s = {npx / dt / 1e6:.2f} M pixels/s; "
-              f"floor (cv2.remap {remap_rate / 1e6:.0f} M/s + uncompressed write "
+        print(f"ortho {g2.width} x {g2.height} (deflate): {dt:.1f} s = {npx / dt / 1e6:.2f} M "
+              f"pixels/s; floor (cv2.remap {remap_rate / 1e6:.0f} M/s + uncompressed write "
               f"{write_rate / 1e6:.0f} M/s) {floor / 1e6:.0f} M pixels/s; ratio "
               f"{floor / (npx / dt):.1f}x")
+        g3, dt3 = run_ortho(folder, a.size, a.res, folder / "z.tif", compress="zstd")
+        print(f"ortho {g3.width} x {g3.height} (zstd): {dt3:.1f} s = {npx / dt3 / 1e6:.2f} M "
+              f"pixels/s; ratio to the floor {floor / (npx / dt3):.1f}x")
         # 3. memory in a child process
         r = subprocess.run([sys.executable, __file__, "--res", str(a.res), "--child", str(folder),
                             str(a.memory_size)], capture_output=True, text=True)

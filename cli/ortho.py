@@ -37,6 +37,8 @@ def add_arguments(p):
     p.add_argument("--geoid-offset-m", type=float, default=0.0,
                    help="added to DEM heights to make them ellipsoidal")
     p.add_argument("--tile-size", type=int, default=512)
+    p.add_argument("--compress", default="deflate", choices=["deflate", "zstd", "lzw", "none"],
+                   help="GeoTIFF compression (zstd writes 3x faster; needs a GDAL-based reader)")
     p.add_argument("--exact", action="store_true",
                    help="solve the geometry at every pixel (default: exact on a coarse grid at "
                         "three heights, interpolated, checked per tile to 0.01 px)")
@@ -83,7 +85,7 @@ def run(args) -> int:
     bar = _Progress()
     summary = orthorectify(model, raster, dem, grid, args.out, args.resampling, layers,
                            args.amplitude, args.tile_size, tags, multilook=args.multilook,
-                           exact=args.exact, progress=bar)
+                           exact=args.exact, compress=args.compress, progress=bar)
     bar.close()
     log.info("%d data pixels of %d written to %s", summary.data_pixels, grid.width * grid.height,
              args.out)

@@ -29,6 +29,11 @@ from .projection import image_to_ground
 log = logging.getLogger(__name__)
 
 RESAMPLING = {"nearest": 0, "bilinear": 1, "cubic": 2, "lanczos": 4}  # cv2.INTER_* values
+#: GeoTIFF compression choices: deflate (read everywhere), zstd (3x faster to write, needs a
+#: GDAL-based reader), lzw, none
+COMPRESSION = {"deflate": dict(compress="deflate", zlevel=1),
+               "zstd": dict(compress="zstd", zstd_level=1),
+               "lzw": dict(compress="lzw"), "none": {}}
 LAYERS = ("lut", "incidence")
 
 
@@ -349,7 +354,7 @@ def coverage(model: SensorModel, grid: OutputGrid, dem: Dem, samples: int = 64):
 def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, out_path,
                  resampling: str = "bilinear", layers=(), amplitude: bool = False,
                  tile_size: int = 512, tags: Optional[dict] = None, multilook: bool = False,
-                 exact: bool = False,
+                 exact: bool = False, compress: str = "deflate",
                  progress: Optional[Callable] = None) -> OrthoSummary:
     """Write the orthoimage of ``raster_path`` on ``grid`` to ``out_path`` (tiled, compressed
     GeoTIFF with overviews, NaN nodata), atomically. ``layers``: extra bands ``lut`` (line and
@@ -360,6 +365,8 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
     if resampling not in RESAMPLING:
         raise InputError("--resampling", "value", "one of " + ", ".join(RESAMPLING),
                          got=resampling)
+    if compress not in COMPRESSION:
+        raise InputError("--compress", "value", "one of " + ", ".join(COMPRESSION), got=compress)
     for layer in layers:
         if layer not in LAYERS:
             raise InputError("--layers", "layer", "names among " + ", ".join(LAYERS), got=layer)
@@ -391,8 +398,8 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
         profile = dict(driver="GTiff", width=grid.width, height=grid.height, count=n_out,
                        dtype=dtype, crs=grid.crs.to_wkt(), transform=grid.transform,
                        nodata=float("nan") if dtype == "float32" else None, tiled=True,
-                       blockxsize=256, blockysize=256, compress="deflate", zlevel=1,
-                       num_threads="ALL_CPUS", BIGTIFF="IF_SAFER")
+                       blockxsize=256, blockysize=256, num_threads="ALL_CPUS",
+                       BIGTIFF="IF_SAFER", **COMPRESSION[compress])
         tiles = list(grid.tiles(tile_size))
         data_px = foot_px = 0
         max_err = 0.0
