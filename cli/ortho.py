@@ -2,7 +2,7 @@
 
   sargeo ortho SCENE --dem DEM --out ORTHO.tif [--raster IMG] [--orientation O]
                [--model M] [--resolution M] [--crs C|auto] [--bounds XMIN YMIN XMAX YMAX]
-               [--resampling nearest|bilinear|cubic|lanczos] [--layers lut,incidence]
+               [--resampling nearest|bilinear|cubic|lanczos] [--layers lut,incidence,mask]
                [--amplitude] [--multilook] [--exact] [--geoid-offset-m H] [--quicklook PNG]
 
 DEM heights are taken as ellipsoidal (WGS84); give --geoid-offset-m (the geoid undulation)
@@ -30,7 +30,8 @@ def add_arguments(p):
     p.add_argument("--bounds", type=float, nargs=4, metavar=("XMIN", "YMIN", "XMAX", "YMAX"))
     p.add_argument("--resampling", default="bilinear",
                    choices=["nearest", "bilinear", "cubic", "lanczos"])
-    p.add_argument("--layers", default="", help="extra bands: lut (line, column), incidence")
+    p.add_argument("--layers", default="",
+                   help="extra bands: lut (line, column), incidence, mask (layover/shadow)")
     p.add_argument("--amplitude", action="store_true", help="complex input -> amplitude")
     p.add_argument("--multilook", action="store_true",
                    help="average source pixels in boxes of about one output pixel first")

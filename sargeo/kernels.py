@@ -578,3 +578,57 @@ def bilinear_sample(img, c, r):
         out[i] = ((1 - fy) * ((1 - fx) * img[k, j] + fx * img[k, j1])
                   + fy * ((1 - fx) * img[k1, j] + fx * img[k1, j1]))
     return out.reshape(c.shape)
+
+
+@nb.njit(cache=True, parallel=True, nogil=True)
+def layover_shadow(dem, ox, oy, res, px, py, hp, s_enu, ux, uy, tan_el, hmax, step, reach):
+    """Layover (1) / shadow (2) flags of ground points (map px, py, height hp) seen from the
+    sensor at local ENU offset ``s_enu`` (n, 3), with the horizontal unit vector (ux, uy) toward
+    the sensor and the elevation tangent of the line of sight. ``dem`` is a local north-up
+    height grid (map origin ox, oy of its first pixel centre, spacing res). Flat-earth
+    geometry within ``reach`` metres."""
+    n = px.size
+    rows, cols = dem.shape
+    out = np.zeros(n, dtype=np.float32)
+    for i in nb.prange(n):
+        sx, sy, sz = s_enu[i, 0], s_enu[i, 1], s_enu[i, 2]
+        rp = math.sqrt(sx * sx + sy * sy + sz * sz)
+        shadow = False
+        lay = False
+        kmax = int(reach / step)
+        for side in range(2):
+            sgn = 1.0 if side == 0 else -1.0
+            for k in range(1, kmax + 1):
+                d = sgn * k * step
+                qx = px[i] + d * ux[i]
+                qy = py[i] + d * uy[i]
+                c = (qx - ox) / res
+                r = (oy - qy) / res
+                if not (c >= 0 and r >= 0 and c <= cols - 1 and r <= rows - 1):
+                    break
+                j = min(int(c), cols - 2)
+                q = min(int(r), rows - 2)
+                fc = c - j
+                fr = r - q
+                hq = ((1 - fr) * ((1 - fc) * dem[q, j] + fc * dem[q, j + 1])
+                      + fr * ((1 - fc) * dem[q + 1, j] + fc * dem[q + 1, j + 1]))
+                if math.isnan(hq):
+                    break
+                dz = hq - hp[i]
+                ex, ey = d * ux[i], d * uy[i]
+                rq = math.sqrt((sx - ex) ** 2 + (sy - ey) ** 2 + (sz - dz) ** 2)
+                if side == 0:
+                    if dz > d * tan_el[i] + 1e-3:
+                        shadow = True
+                    if rq >= rp:
+                        lay = True
+                    if d * tan_el[i] > hmax - hp[i] and lay:
+                        break
+                    if d * tan_el[i] > hmax - hp[i] + 1.0:
+                        break
+                else:
+                    if rq <= rp:
+                        lay = True
+                        break
+        out[i] = (1.0 if lay else 0.0) + (2.0 if shadow else 0.0)
+    return out

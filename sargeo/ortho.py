@@ -34,7 +34,7 @@ RESAMPLING = {"nearest": 0, "bilinear": 1, "cubic": 2, "lanczos": 4}  # cv2.INTE
 COMPRESSION = {"deflate": dict(compress="deflate", zlevel=1),
                "zstd": dict(compress="zstd", zstd_level=1),
                "lzw": dict(compress="lzw"), "none": {}}
-LAYERS = ("lut", "incidence")
+LAYERS = ("lut", "incidence", "mask")
 
 
 @dataclass(frozen=True)
@@ -115,7 +115,7 @@ def output_grid(model: SensorModel, dem: Optional[Dem], resolution: float, crs="
 
 
 def geocode_tile(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
-                 want_incidence: bool = False):
+                 want_incidence: bool = False, want_mask: bool = False):
     """(line, column) of every pixel centre of ``tile`` (NaN where not imaged), and the local
     incidence angle (deg) if asked."""
     rows, cols = np.meshgrid(tile.row0 + np.arange(tile.rows), tile.col0 + np.arange(tile.cols),
@@ -134,6 +134,10 @@ def geocode_tile(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
     if want_incidence:
         inc = _local_incidence(model, grid, x, y, h.reshape(x.shape), ecef, proj.time_s,
                                inside).reshape(tile.rows, tile.cols)
+    if want_mask:
+        mask = layover_shadow_mask(model, grid, x, y, h, ecef, proj.time_s, inside,
+                                   dem).reshape(tile.rows, tile.cols)
+        return line, col, (inc, mask)
     return line, col, inc
 
 
@@ -215,6 +219,43 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
         line, col, _ = geocode_tile(model, grid, tile, dem)
         return line, col, 0.0
     return line, col, err
+
+
+def layover_shadow_mask(model, grid, x, y, h, ecef, t, inside, dem: Dem, reach_m=2000.0):
+    """Per pixel 0 (visible), 1 (layover), 2 (shadow), 3 (both); NaN outside. The terrain is
+    marched along the horizontal line of sight on a local map-aligned DEM (the output CRS,
+    map axes taken as east/north), flat-earth within ``reach_m``."""
+    from . import kernels
+    from .geodesy import enu_basis, geodetic
+    from rasterio.transform import from_origin
+    out = np.full(x.size, np.nan, dtype=np.float32)
+    k = np.flatnonzero(inside)
+    if k.size == 0:
+        return out
+    st = model.state(t[k])
+    g = geodetic(ecef[k])
+    r = enu_basis(g[:, 0], g[:, 1])
+    s_enu = np.einsum("nij,nj->ni", r, st[:, 0:3] - ecef[k])
+    horiz = np.hypot(s_enu[:, 0], s_enu[:, 1])
+    ux, uy = s_enu[:, 0] / horiz, s_enu[:, 1] / horiz
+    tan_el = s_enu[:, 2] / horiz
+    hmax = float(np.nanmax(dem.heights_m)) + dem.geoid_offset_m
+    dem_res = abs(dem.transform.a)
+    res = max(grid.resolution, min(dem_res, 10.0))
+    reach = min(reach_m, (hmax - float(np.nanmin(h[k]))) / max(float(tan_el.min()), 0.05) + res)
+    x0, x1 = x.ravel()[k].min() - reach, x.ravel()[k].max() + reach
+    y0, y1 = y.ravel()[k].min() - reach, y.ravel()[k].max() + reach
+    nc, nr = int((x1 - x0) / res) + 2, int((y1 - y0) / res) + 2
+    ltr = from_origin(x0 - res / 2, y1 + res / 2, res, res)
+    rr, cc = np.meshgrid(np.arange(nr), np.arange(nc), indexing="ij")
+    lx, ly = pixel_centres(ltr, rr.ravel(), cc.ravel())
+    lon, lat = transform_xy(lx, ly, grid.crs, "EPSG:4326")
+    local = np.ascontiguousarray(dem.sample_geodetic(lon, lat).reshape(nr, nc))
+    out[k] = kernels.layover_shadow(local, x0, y1, res, x.ravel()[k].astype(float),
+                                    y.ravel()[k].astype(float), h.ravel()[k].astype(float),
+                                    np.ascontiguousarray(s_enu), ux, uy, tan_el, hmax,
+                                    res / 2, reach)
+    return out
 
 
 def _local_incidence(model, grid, x, y, h, ecef, t, inside):
@@ -387,7 +428,8 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
         bands = list(range(1, src.count + 1))
         complex_src = np.issubdtype(np.dtype(src.dtypes[0]), np.complexfloating)
         dtype = "complex64" if complex_src and not amplitude else "float32"
-        n_out = len(bands) + (2 if "lut" in layers else 0) + (1 if "incidence" in layers else 0)
+        n_out = (len(bands) + (2 if "lut" in layers else 0) + (1 if "incidence" in layers else 0)
+                 + (1 if "mask" in layers else 0))
         if dtype == "complex64" and n_out > len(bands):
             raise InputError("--layers", "layers", "--amplitude with complex input (layers are real)")
         descriptions = [src.descriptions[b - 1] or f"band {b}" for b in bands]
@@ -395,6 +437,8 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
             descriptions += ["line", "column"]
         if "incidence" in layers:
             descriptions += ["local_incidence_deg"]
+        if "mask" in layers:
+            descriptions += ["layover_shadow (0 visible, 1 layover, 2 shadow, 3 both)"]
         profile = dict(driver="GTiff", width=grid.width, height=grid.height, count=n_out,
                        dtype=dtype, crs=grid.crs.to_wkt(), transform=grid.transform,
                        nodata=float("nan") if dtype == "float32" else None, tiled=True,
@@ -412,10 +456,15 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
             with rasterio.open(tmp, "w", **profile) as dst:
                 from rasterio.windows import Window
                 for k, tile in enumerate(tiles):
-                    if not exact and "incidence" not in layers:
+                    mask = None
+                    if not exact and "incidence" not in layers and "mask" not in layers:
                         line, col, err = geocode_tile_fast(model, grid, tile, dem)
                         inc = None
                         max_err = max(max_err, err)
+                    elif "mask" in layers:
+                        line, col, (inc, mask) = geocode_tile(
+                            model, grid, tile, dem, want_incidence="incidence" in layers,
+                            want_mask=True)
                     else:
                         line, col, inc = geocode_tile(model, grid, tile, dem,
                                                       want_incidence="incidence" in layers)
@@ -425,6 +474,8 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
                         extra += [line.astype(np.float32), col.astype(np.float32)]
                     if "incidence" in layers:
                         extra.append(inc.astype(np.float32))
+                    if "mask" in layers:
+                        extra.append(mask.astype(np.float32))
                     block = np.concatenate([img, np.stack(extra)]) if extra else img
                     dst.write(block.astype(dtype),
                               window=Window(tile.col0, tile.row0, tile.cols, tile.rows))

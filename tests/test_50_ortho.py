@@ -281,3 +281,47 @@ def test_complex_input_stays_complex_or_becomes_amplitude(setup, tmp_path):
         assert ds.dtypes[0] == "float32"
     ok = np.isfinite(a) & inside
     assert np.abs(a[ok] - np.hypot(line[ok], col[ok])).max() < 0.05
+
+
+def test_layover_and_shadow_mask_around_a_ridge(tmp_path):
+    """An east-west ridge 60 m high on flat ground, seen from the north (an east-flying,
+    right-looking scene): shadow lies south of it, layover on and north of it, nothing far
+    from it."""
+    sc = synthetic.airborne_scene(lines=2000, columns=3000, doppler_hz=(0.0,),
+                                  near_range_m=3300.0)
+    model = models.SensorModel(sc, "rd")
+    centre = image_to_ground(model, [1000.0], [1500.0], height=300.0).ecef
+    lon, lat, _ = from_ecef(centre)
+    crs = utm_crs(lon[0], lat[0])
+    x0, y0 = transform_xy(lon, lat, "EPSG:4326", crs)
+    n = 400
+    tr = from_origin(float(x0[0]) - n * 2.5, float(y0[0]) + n * 2.5, 5.0, 5.0)
+    rows = np.arange(n)[:, None] * np.ones((1, n))
+    yy = tr.f - (rows + 0.5) * 5.0                    # northing of each DEM row
+    ridge_n = float(y0[0])
+    h = 300.0 + 60.0 * (np.abs(yy - ridge_n) < 20.0)  # a 40 m wide wall, 60 m high
+    with rasterio.open(tmp_path / "dem.tif", "w", driver="GTiff", width=n, height=n, count=1,
+                       dtype="float64", crs=crs.to_wkt(), transform=tr) as ds:
+        ds.write(h[None])
+    img = tmp_path / "img.tif"
+    with rasterio.open(img, "w", driver="GTiff", width=3000, height=2000, count=1,
+                       dtype="float32", transform=from_origin(0, 0, 1, 1)) as ds:
+        ds.write(np.ones((1, 2000, 3000), np.float32))
+    dem = read_dem(tmp_path / "dem.tif")
+    grid = ortho.output_grid(model, dem, 2.0, crs)
+    out = tmp_path / "m.tif"
+    ortho.orthorectify(model, img, dem, grid, out, layers=("mask",))
+    with rasterio.open(out) as ds:
+        mask = ds.read(2)
+        t = ds.transform
+    north = t.f - (np.arange(mask.shape[0]) + 0.5) * 2.0
+    rel = (north - ridge_n)[:, None] * np.ones((1, mask.shape[1]))
+    ok = np.isfinite(mask)
+    shadow = ok & (mask >= 2)
+    layover = ok & ((mask == 1) | (mask == 3))
+    assert shadow.any() and layover.any()
+    assert np.all(rel[shadow] < -15.0), "shadow lies behind (south of) the ridge"
+    assert np.all(rel[shadow] > -20.0 - 150.0)
+    assert np.all(rel[layover] > -25.0), "layover is on or in front of the ridge"
+    far = ok & (np.abs(rel) > 250.0)
+    assert far.any() and np.all(mask[far] == 0)
