@@ -12,7 +12,6 @@
 """
 
 import argparse
-import os
 import resource
 import subprocess
 import sys

@@ -7,7 +7,8 @@ ECEF coordinates per point. Observations: image measurements (SPEC 5 residuals),
 as 0 (POS, Eq. 17 P_t; calibration, Eq. 18 P_s).
 
 The solver is Gauss-Newton on the normal equations with the 3 x 3 point blocks eliminated by the
-Schur complement; the reduced system (orientation and calibration) is solved by Cholesky.
+Schur complement (assembled point by point in a compiled kernel); the reduced system
+(orientation and calibration) is solved by Cholesky.
 Robustness: Huber reweighting, then iterated rejection of measurements whose normalized
 residual exceeds a threshold; every rejected measurement is reported with its residual.
 """
@@ -21,7 +22,6 @@ from typing import Callable, Optional
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse as sp
 
 from .errors import InputError, SolverError
 from .geodesy import enu_basis, geodetic
@@ -215,69 +215,48 @@ class _Solver:
             c += np.einsum("ni,nij,nj->", d, self.wg, d)
         return float(c)
 
-    def normal_equations(self, x, pts, active, weights, lin):
-        """Blocks of the normal equations: U (n, n) dense, g_o, V (n_p, 3, 3), g_p, and the
-        sparse coupling W (n, 3 n_p), all accumulated from per-measurement blocks."""
-        vx, vy, jo, jp, cols = lin
-        p, lay = self.p, self.lay
-        n = lay.n
-        a = np.flatnonzero(active)
-        w = np.sqrt(weights[a]) / p.meas_sigma[a]
-        r = np.stack([vx[a], vy[a]], 1) * w[:, None]              # (k, 2)
-        jo = jo[a] * w[:, None, None]                             # (k, 2, ncol)
-        jp = jp[a] * w[:, None, None]                             # (k, 2, 3)
-        cols = cols[a]
-        pi = p.meas_point[a]
-        pw = 1.0 / lay.prior_sd ** 2
-        ata = np.einsum("kri,krj->kij", jo, jo)
-        lin_idx = cols[:, :, None] * n + cols[:, None, :]
-        u = np.bincount(lin_idx.ravel(), weights=ata.ravel(), minlength=n * n).reshape(n, n)
-        u[np.diag_indices(n)] += pw
-        go = np.bincount(cols.ravel(), weights=np.einsum("kri,kr->ki", jo, r).ravel(),
-                         minlength=n) + pw * x
-        v = np.zeros((self.n_p, 3, 3))
-        np.add.at(v, pi, np.einsum("kri,krj->kij", jp, jp))
-        gp = np.zeros((self.n_p, 3))
-        np.add.at(gp, pi, np.einsum("kri,kr->ki", jp, r))
-        if self.ctrl_idx.size:
-            d = pts[self.ctrl_idx] - p.known_ecef[self.ctrl_idx]
-            v[self.ctrl_idx] += self.wg
-            gp[self.ctrl_idx] += np.einsum("nij,nj->ni", self.wg, d)
-        atb = np.einsum("kri,krj->kij", jo, jp)                   # (k, ncol, 3)
-        wrow = np.repeat(cols[:, :, None], 3, axis=2)
-        wcol = np.repeat((3 * pi[:, None] + np.arange(3))[:, None, :], cols.shape[1], axis=1)
-        wmat = sp.csr_matrix((atb.ravel(), (wrow.ravel(), wcol.ravel())),
-                             shape=(n, 3 * self.n_p))
-        self._wblocks = (atb, wrow, wcol, pi)
-        return u, go, v, gp, wmat
-
     def solve_step(self, x, pts, active, weights, used, lam=0.0, lin=None):
+        """One Gauss-Newton / LM step with the Schur complement assembled by the compiled
+        kernel (point by point, no sparse products)."""
+        from . import kernels
         if lin is None:
             lin = self.linearise(x, pts, active, weights)
-        u, go, v, gp, wmat = self.normal_equations(x, pts, active, weights, lin)
+        vx, vy, jo, jp, cols = lin
+        p, lay = self.p, self.lay
+        a = np.flatnonzero(active & used[p.meas_point])
+        w = np.sqrt(weights[a]) / p.meas_sigma[a]
+        r = np.ascontiguousarray(np.stack([vx[a], vy[a]], 1) * w[:, None])
+        joa = np.ascontiguousarray(jo[a] * w[:, None, None])
+        jpa = np.ascontiguousarray(jp[a] * w[:, None, None])
+        ca = np.ascontiguousarray(cols[a])
+        pi = p.meas_point[a]
+        order = np.argsort(pi, kind="stable").astype(np.int64)
+        starts = np.searchsorted(pi[order], np.arange(self.n_p + 1)).astype(np.int64)
+        gv = np.zeros((self.n_p, 3, 3))
+        gg = np.zeros((self.n_p, 3))
+        if self.ctrl_idx.size:
+            gv[self.ctrl_idx] = self.wg
+            d = pts[self.ctrl_idx] - p.known_ecef[self.ctrl_idx]
+            gg[self.ctrl_idx] = np.einsum("nij,nj->ni", self.wg, d)
+        s, rhs, vinv, gp, c = kernels.schur_reduce(joa, jpa, r, ca, order, starts, gv, gg,
+                                                   lay.n)
+        pw = 1.0 / lay.prior_sd ** 2
+        s[np.diag_indices(lay.n)] += pw
+        rhs += pw * x
         if lam:
-            u = u + lam * np.diag(np.diag(u))
-            v = v + lam * v * np.eye(3)[None]
-        vinv = np.zeros_like(v)
-        vinv[used] = np.linalg.inv(v[used])
-        # W V^-1 has W's sparsity: each measurement block times its point's inverse
-        atb, wrow, wcol, pi = self._wblocks
-        wvi = sp.csr_matrix((np.einsum("kij,kjl->kil", atb, vinv[pi]).ravel(),
-                             (wrow.ravel(), wcol.ravel())), shape=wmat.shape)
-        s = u - (wvi @ wmat.T).toarray()
-        rhs = go - wvi @ gp.reshape(-1)
+            s[np.diag_indices(lay.n)] *= 1.0 + lam
         try:
             cf = scipy.linalg.cho_factor(s, lower=False, check_finite=False)
         except (np.linalg.LinAlgError, ValueError):
             raise SolverError("the reduced normal equations are not positive definite "
                               "(the block is not determined: add control or POS priors)") from None
         dx = -scipy.linalg.cho_solve(cf, rhs, check_finite=False)
-        dp = -np.einsum("nij,nj->ni", vinv, gp + (wmat.T @ dx).reshape(-1, 3))
-        return dx, dp, lin, (cf, wvi, vinv)
+        dp = kernels.schur_back(c, ca, order, starts, vinv, gp, dx)
+        return dx, dp, lin, (cf, c, ca, order, starts, vinv)
 
 
 def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, height=None,
-                   iterations: int = 6) -> np.ndarray:
+                   iterations: int = 4) -> np.ndarray:
     """Initial coordinates: published ones for known points; for the others one ray to a
     height (mean of the known heights) refined by multi-image intersection with the POS
     orientation."""
@@ -462,14 +441,16 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
         d = pts[solver.ctrl_idx] - p.known_ecef[solver.ctrl_idx]
         vtpv += float(np.einsum("ni,nij,nj->", d, solver.wg, d))
     sigma0 = math.sqrt(vtpv / max(redundancy, 1))
-    cf, wvi, vinv = factors if factors is not None else (None, None, None)
     sd_x = np.full(lay.n, np.nan)
     point_sd = None
-    if cf is not None:
+    if factors is not None:
+        from . import kernels
+        cf, c, ca, order, starts, vinv = factors
         sinv = scipy.linalg.cho_solve(cf, np.eye(lay.n), check_finite=False)
         sd_x = sigma0 * np.sqrt(np.clip(np.diag(sinv), 0, None))
         if opts.point_precision:
-            point_sd = _point_sd(sinv, wvi, vinv, pts, used, sigma0)
+            cov = kernels.point_covariance(c, ca, order, starts, vinv, sinv)
+            point_sd = _enu_sd(cov, pts, used, sigma0)
     pts_out = np.where(used[:, None], pts, np.nan)
     orientation = _orientation(lay, x, sd_x, opts, sigma0)
     stats = {"observations": {"image": n_obs_img, "ground": n_ctrl, "pos": lay.n_orient,
@@ -539,7 +520,7 @@ def _leave_one_out(solver, x, pts, active, flagged, norm, iterations=5):
 
 def _residuals_at(solver, x, ks, xyz):
     """Residuals (v_x, v_y) and point partials of measurements ``ks`` at points ``xyz``."""
-    p, lay = solver.p, solver.lay
+    p = solver.p
     vx = np.empty(ks.size)
     vy = np.empty(ks.size)
     jp = np.empty((ks.size, 2, 3))
@@ -584,16 +565,8 @@ def _weak_points(solver, x, pts, active, used, limit=1e-8):
     return weak
 
 
-def _point_sd(sinv, wvi, vinv, pts, used, sigma0, chunk=3000):
-    n = pts.shape[0]
-    cov = vinv.copy()
-    for c0 in range(0, n, chunk):
-        c1 = min(n, c0 + chunk)
-        a = wvi[:, 3 * c0:3 * c1].toarray()
-        z = sinv @ a
-        for i in range(3):
-            for j in range(3):
-                cov[c0:c1, i, j] += np.einsum("kn,kn->n", a[:, i::3], z[:, j::3])
+def _enu_sd(cov, pts, used, sigma0):
+    """East/north/up standard deviations of points from their ECEF cofactor matrices."""
     g = geodetic(np.where(used[:, None], pts, [[6378137.0, 0, 0]]))
     r = enu_basis(g[:, 0], g[:, 1])
     cenu = np.einsum("nai,nij,nbj->nab", r, cov, r)

@@ -632,3 +632,128 @@ def layover_shadow(dem, ox, oy, res, px, py, hp, s_enu, ux, uy, tan_el, hmax, st
                         break
         out[i] = (1.0 if lay else 0.0) + (2.0 if shadow else 0.0)
     return out
+
+
+@nb.njit(cache=True, nogil=True)
+def schur_reduce(jo, jp, r, cols, order, starts, ground_v, ground_g, n):
+    """Reduced normal equations of a block problem with the 3 x 3 point blocks eliminated.
+
+    ``jo`` (k, 2, m) and ``jp`` (k, 2, 3) are the whitened Jacobian blocks of the k active
+    measurements (orientation columns ``cols`` (k, m), point), ``r`` (k, 2) their whitened
+    residuals; ``order`` lists the measurements point by point, point p owning
+    order[starts[p]:starts[p+1]]; ``ground_v`` / ``ground_g`` (n_p, 3, 3) / (n_p, 3) the
+    control-point normal blocks. Returns S = U - W V^-1 W^T (n, n, without the priors),
+    rhs = g_o - W V^-1 g_p, V^-1 (n_p, 3, 3) and g_p (n_p, 3)."""
+    k_all, _, m = jo.shape
+    n_p = starts.size - 1
+    s = np.zeros((n, n))
+    rhs = np.zeros(n)
+    vinv = np.zeros((n_p, 3, 3))
+    gp = np.zeros((n_p, 3))
+    c = np.empty((k_all, m, 3))
+    for p in range(n_p):
+        a0, a1 = starts[p], starts[p + 1]
+        if a1 == a0:
+            continue
+        v = ground_v[p].copy()
+        g = ground_g[p].copy()
+        for q in range(a0, a1):
+            k = order[q]
+            for i in range(3):
+                for j in range(3):
+                    v[i, j] += jp[k, 0, i] * jp[k, 0, j] + jp[k, 1, i] * jp[k, 1, j]
+                g[i] += jp[k, 0, i] * r[k, 0] + jp[k, 1, i] * r[k, 1]
+            for i in range(m):
+                ci = cols[k, i]
+                rhs[ci] += jo[k, 0, i] * r[k, 0] + jo[k, 1, i] * r[k, 1]
+                for j in range(m):
+                    s[ci, cols[k, j]] += jo[k, 0, i] * jo[k, 0, j] + jo[k, 1, i] * jo[k, 1, j]
+                for j in range(3):
+                    c[k, i, j] = jo[k, 0, i] * jp[k, 0, j] + jo[k, 1, i] * jp[k, 1, j]
+        det = (v[0, 0] * (v[1, 1] * v[2, 2] - v[1, 2] * v[2, 1])
+               - v[0, 1] * (v[1, 0] * v[2, 2] - v[1, 2] * v[2, 0])
+               + v[0, 2] * (v[1, 0] * v[2, 1] - v[1, 1] * v[2, 0]))
+        if not det > 0:
+            continue
+        vi = np.empty((3, 3))
+        vi[0, 0] = (v[1, 1] * v[2, 2] - v[1, 2] * v[2, 1]) / det
+        vi[0, 1] = (v[0, 2] * v[2, 1] - v[0, 1] * v[2, 2]) / det
+        vi[0, 2] = (v[0, 1] * v[1, 2] - v[0, 2] * v[1, 1]) / det
+        vi[1, 0] = (v[1, 2] * v[2, 0] - v[1, 0] * v[2, 2]) / det
+        vi[1, 1] = (v[0, 0] * v[2, 2] - v[0, 2] * v[2, 0]) / det
+        vi[1, 2] = (v[0, 2] * v[1, 0] - v[0, 0] * v[1, 2]) / det
+        vi[2, 0] = (v[1, 0] * v[2, 1] - v[1, 1] * v[2, 0]) / det
+        vi[2, 1] = (v[0, 1] * v[2, 0] - v[0, 0] * v[2, 1]) / det
+        vi[2, 2] = (v[0, 0] * v[1, 1] - v[0, 1] * v[1, 0]) / det
+        vinv[p] = vi
+        gp[p] = g
+        # W V^-1 g_p into the rhs and W V^-1 W^T into S, measurement pair by pair
+        for q in range(a0, a1):
+            k = order[q]
+            d = np.zeros((m, 3))
+            for i in range(m):
+                for j in range(3):
+                    d[i, j] = c[k, i, 0] * vi[0, j] + c[k, i, 1] * vi[1, j] + c[k, i, 2] * vi[2, j]
+            for i in range(m):
+                rhs[cols[k, i]] -= d[i, 0] * g[0] + d[i, 1] * g[1] + d[i, 2] * g[2]
+            for q2 in range(a0, a1):
+                k2 = order[q2]
+                for i in range(m):
+                    ci = cols[k, i]
+                    for j in range(m):
+                        s[ci, cols[k2, j]] -= (d[i, 0] * c[k2, j, 0] + d[i, 1] * c[k2, j, 1]
+                                               + d[i, 2] * c[k2, j, 2])
+    return s, rhs, vinv, gp, c
+
+
+@nb.njit(cache=True, nogil=True)
+def schur_back(c, cols, order, starts, vinv, gp, dx):
+    """Point updates dp = -V^-1 (g_p + W^T dx) after the reduced solve."""
+    n_p = starts.size - 1
+    m = cols.shape[1]
+    dp = np.zeros((n_p, 3))
+    for p in range(n_p):
+        t0, t1, t2 = gp[p, 0], gp[p, 1], gp[p, 2]
+        for q in range(starts[p], starts[p + 1]):
+            k = order[q]
+            for i in range(m):
+                x = dx[cols[k, i]]
+                t0 += c[k, i, 0] * x
+                t1 += c[k, i, 1] * x
+                t2 += c[k, i, 2] * x
+        for i in range(3):
+            dp[p, i] = -(vinv[p, i, 0] * t0 + vinv[p, i, 1] * t1 + vinv[p, i, 2] * t2)
+    return dp
+
+
+@nb.njit(cache=True, nogil=True)
+def point_covariance(c, cols, order, starts, vinv, sinv):
+    """Point covariances V^-1 + V^-1 W_p^T S^-1 W_p V^-1 (n_p, 3, 3) from the measurement
+    blocks C_k = A_k^T B_k of :func:`schur_reduce` and the inverse reduced matrix."""
+    n_p = starts.size - 1
+    m = cols.shape[1]
+    out = np.zeros((n_p, 3, 3))
+    for p in range(n_p):
+        t = np.zeros((3, 3))
+        for q in range(starts[p], starts[p + 1]):
+            k = order[q]
+            for q2 in range(starts[p], starts[p + 1]):
+                k2 = order[q2]
+                for i in range(m):
+                    ci = cols[k, i]
+                    for j in range(m):
+                        sij = sinv[ci, cols[k2, j]]
+                        for a in range(3):
+                            cka = c[k, i, a] * sij
+                            for b in range(3):
+                                t[a, b] += cka * c[k2, j, b]
+        vi = vinv[p]
+        # V^-1 + V^-1 T V^-1
+        for a in range(3):
+            for b in range(3):
+                acc = vi[a, b]
+                for u in range(3):
+                    for w in range(3):
+                        acc += vi[a, u] * t[u, w] * vi[w, b]
+                out[p, a, b] = acc
+    return out
