@@ -20,9 +20,17 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tie-points", type=int, default=5000)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--large", action="store_true",
+                    help="a 1,000-scene block (25 strips x 40 scenes, 30 km) with 100,000 tie "
+                         "points instead of dengfeng")
     a = ap.parse_args()
     t0 = time.perf_counter()
-    b = simulate.simulate_block(simulate.preset("dengfeng", tie_points=a.tie_points), a.seed)
+    if a.large:
+        p = simulate.preset("dengfeng", east_strips=13, west_strips=12, scenes_per_strip=40,
+                            area_m=30000.0, tie_points=100000, known_grid=15)
+    else:
+        p = simulate.preset("dengfeng", tie_points=a.tie_points)
+    b = simulate.simulate_block(p, a.seed)
     t_sim = time.perf_counter() - t0
     n_p = len(b.point_ids)
     known = np.full((n_p, 3), np.nan)
@@ -34,9 +42,11 @@ def main():
                                    np.full(b.meas_point.size, 0.5))
     priors = Priors(pos_sigma_m=5.0, pos_drift_sigma_mps=0.05, att_sigma_deg=0.1,
                     att_drift_sigma_degps=0.01, cal_sigma_px=20.0)
-    for robust in (False, True):
-        opts = adjustment.AdjustmentOptions(self_calibration=True, priors=priors, robust=robust)
-        adjustment.adjust(prob, opts) if not robust else None  # warm-up (compilation)
+    for robust in ((False,) if a.large else (False, True)):
+        opts = adjustment.AdjustmentOptions(self_calibration=True, priors=priors, robust=robust,
+                                            point_precision=not a.large)
+        if not robust and not a.large:
+            adjustment.adjust(prob, opts)  # warm-up (compilation)
         t1 = time.perf_counter()
         res = adjustment.adjust(prob, opts)
         dt = time.perf_counter() - t1

@@ -15,6 +15,7 @@ adjustment converged, 1 when it did not (the report says why), 2 on bad input.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -203,9 +204,22 @@ def summary_table(rep) -> str:
         lines.append(f"{name:10}{d['count']:>7}{f(d, 'rms_plane_m'):>13}{f(d, 'rms_height_m'):>14}"
                      f"{f(d, 'max_plane_m'):>13}{f(d, 'max_height_m'):>14}")
     for k, c in rep["calibration"].items():
-        lines.append(f"calibration {k}: dx0 {c['dx0_px']:.3f} +- {c['sd_dx0_px']:.3f} px, "
-                     f"dy0 {c['dy0_px']:.3f} +- {c['sd_dy0_px']:.3f} px")
+        sdx = "-" if c["sd_dx0_px"] is None else f"{c['sd_dx0_px']:.3f}"
+        sdy = "-" if c["sd_dy0_px"] is None else f"{c['sd_dy0_px']:.3f}"
+        lines.append(f"calibration {k}: dx0 {c['dx0_px']:.3f} +- {sdx} px, "
+                     f"dy0 {c['dy0_px']:.3f} +- {sdy} px")
     return "\n".join(lines)
+
+
+def _finite_or_null(obj):
+    """JSON has no NaN: non-finite numbers become null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite_or_null(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite_or_null(v) for v in obj]
+    return obj
 
 
 def _write_outputs(args, problem, result, report, crs):
@@ -214,7 +228,7 @@ def _write_outputs(args, problem, result, report, crs):
     from sargeo.io.orientation_json import write_orientation
     from sargeo.io.points_csv import write_csv
     write_orientation(args.out, result.orientation)
-    write_text(args.report, json.dumps(report, indent=1) + "\n")
+    write_text(args.report, json.dumps(_finite_or_null(report), indent=1) + "\n")
     x, y, z = from_ecef(result.points_ecef, crs)
     sd = result.point_sd_enu if result.point_sd_enu is not None else np.full((len(x), 3), np.nan)
     write_csv(args.points_out, ["id", "x", "y", "z", "sx", "sy", "sz"],

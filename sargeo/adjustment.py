@@ -22,6 +22,7 @@ from typing import Callable, Optional
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse as sp
 
 from .errors import InputError, SolverError
 from .geodesy import enu_basis, geodetic
@@ -238,6 +239,8 @@ class _Solver:
             gv[self.ctrl_idx] = self.wg
             d = pts[self.ctrl_idx] - p.known_ecef[self.ctrl_idx]
             gg[self.ctrl_idx] = np.einsum("nij,nj->ni", self.wg, d)
+        if lay.n > DENSE_LIMIT:
+            return self._solve_sparse(x, joa, jpa, r, ca, pi, order, starts, gv, gg, lam, lin)
         s, rhs, vinv, gp, c = kernels.schur_reduce(joa, jpa, r, ca, order, starts, gv, gg,
                                                    lay.n)
         pw = 1.0 / lay.prior_sd ** 2
@@ -253,6 +256,54 @@ class _Solver:
         dx = -scipy.linalg.cho_solve(cf, rhs, check_finite=False)
         dp = kernels.schur_back(c, ca, order, starts, vinv, gp, dx)
         return dx, dp, lin, (cf, c, ca, order, starts, vinv)
+
+
+    def _solve_sparse(self, x, joa, jpa, r, ca, pi, order, starts, gv, gg, lam, lin):
+        """The reduced system of a large block, kept sparse (blocks of co-observed groups)
+        and factorised by SuperLU; no precisions are derived in this mode."""
+        from scipy.sparse.linalg import splu
+        from . import kernels
+        lay = self.lay
+        nc, n_groups = lay.nc, len(lay.group_names)
+        meas_group = ca[:, 0] // nc
+        inc = sp.csr_matrix((np.ones(pi.size), (pi, meas_group)), shape=(self.n_p, n_groups))
+        inc.data[:] = 1.0
+        co = (inc.T @ inc).tocoo()
+        table = np.full((n_groups, n_groups), -1, dtype=np.int64)
+        table[co.row, co.col] = np.arange(co.nnz)
+        blocks, strip, rhs, vinv, gp, c = kernels.schur_reduce_blocks(
+            joa, jpa, r, ca, order, starts, gv, gg, lay.n, nc, lay.n_orient, table, co.nnz)
+        ii, jj = np.meshgrid(np.arange(nc), np.arange(nc), indexing="ij")
+        rows = (co.row[:, None, None] * nc + ii[None]).ravel()
+        cols = (co.col[:, None, None] * nc + jj[None]).ravel()
+        vals = blocks.ravel()
+        ncal = lay.n - lay.n_orient
+        if ncal:
+            sr, sc = np.nonzero(strip)
+            sv = strip[sr, sc]
+            orient = sr < lay.n_orient
+            rows = np.concatenate([rows, sr, sc[orient] + lay.n_orient])
+            cols = np.concatenate([cols, sc + lay.n_orient, sr[orient]])
+            vals = np.concatenate([vals, sv, sv[orient]])
+        pw = 1.0 / lay.prior_sd ** 2
+        diag = np.arange(lay.n)
+        smat = sp.csc_matrix((np.concatenate([vals, pw]), (np.concatenate([rows, diag]),
+                                                            np.concatenate([cols, diag]))),
+                             shape=(lay.n, lay.n))
+        if lam:
+            smat = smat + sp.diags(lam * smat.diagonal())
+        rhs = rhs + pw * x
+        try:
+            dx = -splu(smat, permc_spec="MMD_AT_PLUS_A").solve(rhs)
+        except RuntimeError:
+            raise SolverError("the reduced normal equations are singular (the block is not "
+                              "determined: add control or POS priors)") from None
+        dp = kernels.schur_back(c, ca, order, starts, vinv, gp, dx)
+        return dx, dp, lin, None
+
+
+#: above this many orientation unknowns the reduced system is kept sparse
+DENSE_LIMIT = 4000
 
 
 def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, height=None,
@@ -592,12 +643,16 @@ def _orientation(lay: _Layout, x, sd, opts, sigma0) -> Orientation:
             a_m=(v[0], v[1]), b_m=(v[2], v[3]), c_m=(v[4], v[5]),
             f_rad=(v[6], v[7]) if att else (0.0, 0.0), g_rad=(v[8], v[9]) if att else (0.0, 0.0),
             v_mps=None if att else (v[6], v[7], v[8]),
-            sd={k: [float(t) for t in vals] for k, vals in sdd.items()})
+            sd={k: [float(t) if np.isfinite(t) else None for t in vals]
+                for k, vals in sdd.items()})
     cal = {}
     if lay.self_cal:
         for ci, name in enumerate(lay.sensors):
             c = lay.n_orient + 2 * ci
-            cal[name] = Calibration(float(x[c]), float(x[c + 1]), float(sd[c]), float(sd[c + 1]))
+            fin = np.isfinite(sd[c])
+            cal[name] = Calibration(float(x[c]), float(x[c + 1]),
+                                    float(sd[c]) if fin else None,
+                                    float(sd[c + 1]) if fin else None)
     return Orientation(opts.model, groups, cal, {"sigma0": sigma0})
 
 

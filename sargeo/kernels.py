@@ -757,3 +757,80 @@ def point_covariance(c, cols, order, starts, vinv, sinv):
                         acc += vi[a, u] * t[u, w] * vi[w, b]
                 out[p, a, b] = acc
     return out
+
+
+@nb.njit(cache=True, nogil=True)
+def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, nc, n_orient,
+                        table, n_slots):
+    """As :func:`schur_reduce`, but the orientation part of S is accumulated in nc x nc blocks
+    (one slot per pair of co-observed groups, ``table[ga, gb]``) and the calibration columns
+    in a dense strip (n, n - n_orient): memory grows with the number of overlaps, not n^2."""
+    k_all, _, m = jo.shape
+    n_p = starts.size - 1
+    ncal = n - n_orient
+    blocks = np.zeros((n_slots, nc, nc))
+    strip = np.zeros((n, max(ncal, 1)))
+    rhs = np.zeros(n)
+    vinv = np.zeros((n_p, 3, 3))
+    gp = np.zeros((n_p, 3))
+    c = np.empty((k_all, m, 3))
+
+    def add(ci, cj, val):
+        if cj >= n_orient:
+            strip[ci, cj - n_orient] += val
+        elif ci < n_orient:
+            blocks[table[ci // nc, cj // nc], ci % nc, cj % nc] += val
+        # (calibration row, orientation column): the transpose of a strip entry
+
+    for p in range(n_p):
+        a0, a1 = starts[p], starts[p + 1]
+        if a1 == a0:
+            continue
+        v = ground_v[p].copy()
+        g = ground_g[p].copy()
+        for q in range(a0, a1):
+            k = order[q]
+            for i in range(3):
+                for j in range(3):
+                    v[i, j] += jp[k, 0, i] * jp[k, 0, j] + jp[k, 1, i] * jp[k, 1, j]
+                g[i] += jp[k, 0, i] * r[k, 0] + jp[k, 1, i] * r[k, 1]
+            for i in range(m):
+                ci = cols[k, i]
+                rhs[ci] += jo[k, 0, i] * r[k, 0] + jo[k, 1, i] * r[k, 1]
+                for j in range(m):
+                    add(ci, cols[k, j], jo[k, 0, i] * jo[k, 0, j] + jo[k, 1, i] * jo[k, 1, j])
+                for j in range(3):
+                    c[k, i, j] = jo[k, 0, i] * jp[k, 0, j] + jo[k, 1, i] * jp[k, 1, j]
+        det = (v[0, 0] * (v[1, 1] * v[2, 2] - v[1, 2] * v[2, 1])
+               - v[0, 1] * (v[1, 0] * v[2, 2] - v[1, 2] * v[2, 0])
+               + v[0, 2] * (v[1, 0] * v[2, 1] - v[1, 1] * v[2, 0]))
+        if not det > 0:
+            continue
+        vi = np.empty((3, 3))
+        vi[0, 0] = (v[1, 1] * v[2, 2] - v[1, 2] * v[2, 1]) / det
+        vi[0, 1] = (v[0, 2] * v[2, 1] - v[0, 1] * v[2, 2]) / det
+        vi[0, 2] = (v[0, 1] * v[1, 2] - v[0, 2] * v[1, 1]) / det
+        vi[1, 0] = (v[1, 2] * v[2, 0] - v[1, 0] * v[2, 2]) / det
+        vi[1, 1] = (v[0, 0] * v[2, 2] - v[0, 2] * v[2, 0]) / det
+        vi[1, 2] = (v[0, 2] * v[1, 0] - v[0, 0] * v[1, 2]) / det
+        vi[2, 0] = (v[1, 0] * v[2, 1] - v[1, 1] * v[2, 0]) / det
+        vi[2, 1] = (v[0, 1] * v[2, 0] - v[0, 0] * v[2, 1]) / det
+        vi[2, 2] = (v[0, 0] * v[1, 1] - v[0, 1] * v[1, 0]) / det
+        vinv[p] = vi
+        gp[p] = g
+        for q in range(a0, a1):
+            k = order[q]
+            d = np.zeros((m, 3))
+            for i in range(m):
+                for j in range(3):
+                    d[i, j] = c[k, i, 0] * vi[0, j] + c[k, i, 1] * vi[1, j] + c[k, i, 2] * vi[2, j]
+            for i in range(m):
+                rhs[cols[k, i]] -= d[i, 0] * g[0] + d[i, 1] * g[1] + d[i, 2] * g[2]
+            for q2 in range(a0, a1):
+                k2 = order[q2]
+                for i in range(m):
+                    ci = cols[k, i]
+                    for j in range(m):
+                        add(ci, cols[k2, j], -(d[i, 0] * c[k2, j, 0] + d[i, 1] * c[k2, j, 1]
+                                               + d[i, 2] * c[k2, j, 2]))
+    return blocks, strip, rhs, vinv, gp, c

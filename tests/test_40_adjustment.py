@@ -150,3 +150,17 @@ def test_adjustment_beats_pos_and_more_gcps_help(block):
     pos_plane = np.sqrt(np.mean(np.einsum("nij,nj->ni", enu_basis(g[:, 0], g[:, 1]),
                                           d)[:, :2] ** 2))
     assert check["9"] < check["1"] < pos_plane
+
+
+def test_sparse_reduced_system_matches_dense(block, monkeypatch):
+    """Large blocks keep the reduced system sparse (SuperLU); on a small block both paths give
+    the same solution."""
+    opts = adjustment.AdjustmentOptions(self_calibration=True, priors=POS, robust=False,
+                                        point_precision=False)
+    dense = adjustment.adjust(problem_of(block, "5"), opts)
+    monkeypatch.setattr(adjustment, "DENSE_LIMIT", 0)
+    sparse = adjustment.adjust(problem_of(block, "5"), opts)
+    assert dense.converged and sparse.converged
+    ok = dense.used_points
+    assert np.abs(dense.points_ecef[ok] - sparse.points_ecef[ok]).max() < 1e-5
+    assert abs(dense.sigma0 - sparse.sigma0) < 1e-6
