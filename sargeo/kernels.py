@@ -635,6 +635,41 @@ def layover_shadow(dem, ox, oy, res, px, py, hp, s_enu, ux, uy, tan_el, hmax, st
 
 
 @nb.njit(cache=True, nogil=True)
+def _inv3(v):
+    """Inverse of a symmetric positive 3 x 3 matrix by cofactors; None if not positive."""
+    det = (v[0, 0] * (v[1, 1] * v[2, 2] - v[1, 2] * v[2, 1])
+           - v[0, 1] * (v[1, 0] * v[2, 2] - v[1, 2] * v[2, 0])
+           + v[0, 2] * (v[1, 0] * v[2, 1] - v[1, 1] * v[2, 0]))
+    if not det > 0:
+        return None
+    vi = np.empty((3, 3))
+    vi[0, 0] = (v[1, 1] * v[2, 2] - v[1, 2] * v[2, 1]) / det
+    vi[0, 1] = (v[0, 2] * v[2, 1] - v[0, 1] * v[2, 2]) / det
+    vi[0, 2] = (v[0, 1] * v[1, 2] - v[0, 2] * v[1, 1]) / det
+    vi[1, 0] = (v[1, 2] * v[2, 0] - v[1, 0] * v[2, 2]) / det
+    vi[1, 1] = (v[0, 0] * v[2, 2] - v[0, 2] * v[2, 0]) / det
+    vi[1, 2] = (v[0, 2] * v[1, 0] - v[0, 0] * v[1, 2]) / det
+    vi[2, 0] = (v[1, 0] * v[2, 1] - v[1, 1] * v[2, 0]) / det
+    vi[2, 1] = (v[0, 1] * v[2, 0] - v[0, 0] * v[2, 1]) / det
+    vi[2, 2] = (v[0, 0] * v[1, 1] - v[0, 1] * v[1, 0]) / det
+    return vi
+
+
+@nb.njit(cache=True, nogil=True)
+def _point_normal(jp, r, order, a0, a1, v0, g0):
+    """A point's 3 x 3 normal block and right-hand side from its measurements."""
+    v = v0.copy()
+    g = g0.copy()
+    for q in range(a0, a1):
+        k = order[q]
+        for i in range(3):
+            for j in range(3):
+                v[i, j] += jp[k, 0, i] * jp[k, 0, j] + jp[k, 1, i] * jp[k, 1, j]
+            g[i] += jp[k, 0, i] * r[k, 0] + jp[k, 1, i] * r[k, 1]
+    return v, g
+
+
+@nb.njit(cache=True, nogil=True)
 def schur_reduce(jo, jp, r, cols, order, starts, ground_v, ground_g, n):
     """Reduced normal equations of a block problem with the 3 x 3 point blocks eliminated.
 
@@ -655,14 +690,9 @@ def schur_reduce(jo, jp, r, cols, order, starts, ground_v, ground_g, n):
         a0, a1 = starts[p], starts[p + 1]
         if a1 == a0:
             continue
-        v = ground_v[p].copy()
-        g = ground_g[p].copy()
+        v, g = _point_normal(jp, r, order, a0, a1, ground_v[p], ground_g[p])
         for q in range(a0, a1):
             k = order[q]
-            for i in range(3):
-                for j in range(3):
-                    v[i, j] += jp[k, 0, i] * jp[k, 0, j] + jp[k, 1, i] * jp[k, 1, j]
-                g[i] += jp[k, 0, i] * r[k, 0] + jp[k, 1, i] * r[k, 1]
             for i in range(m):
                 ci = cols[k, i]
                 rhs[ci] += jo[k, 0, i] * r[k, 0] + jo[k, 1, i] * r[k, 1]
@@ -670,21 +700,9 @@ def schur_reduce(jo, jp, r, cols, order, starts, ground_v, ground_g, n):
                     s[ci, cols[k, j]] += jo[k, 0, i] * jo[k, 0, j] + jo[k, 1, i] * jo[k, 1, j]
                 for j in range(3):
                     c[k, i, j] = jo[k, 0, i] * jp[k, 0, j] + jo[k, 1, i] * jp[k, 1, j]
-        det = (v[0, 0] * (v[1, 1] * v[2, 2] - v[1, 2] * v[2, 1])
-               - v[0, 1] * (v[1, 0] * v[2, 2] - v[1, 2] * v[2, 0])
-               + v[0, 2] * (v[1, 0] * v[2, 1] - v[1, 1] * v[2, 0]))
-        if not det > 0:
+        vi = _inv3(v)
+        if vi is None:
             continue
-        vi = np.empty((3, 3))
-        vi[0, 0] = (v[1, 1] * v[2, 2] - v[1, 2] * v[2, 1]) / det
-        vi[0, 1] = (v[0, 2] * v[2, 1] - v[0, 1] * v[2, 2]) / det
-        vi[0, 2] = (v[0, 1] * v[1, 2] - v[0, 2] * v[1, 1]) / det
-        vi[1, 0] = (v[1, 2] * v[2, 0] - v[1, 0] * v[2, 2]) / det
-        vi[1, 1] = (v[0, 0] * v[2, 2] - v[0, 2] * v[2, 0]) / det
-        vi[1, 2] = (v[0, 2] * v[1, 0] - v[0, 0] * v[1, 2]) / det
-        vi[2, 0] = (v[1, 0] * v[2, 1] - v[1, 1] * v[2, 0]) / det
-        vi[2, 1] = (v[0, 1] * v[2, 0] - v[0, 0] * v[2, 1]) / det
-        vi[2, 2] = (v[0, 0] * v[1, 1] - v[0, 1] * v[1, 0]) / det
         vinv[p] = vi
         gp[p] = g
         # W V^-1 g_p into the rhs and W V^-1 W^T into S, measurement pair by pair
@@ -786,14 +804,9 @@ def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, n
         a0, a1 = starts[p], starts[p + 1]
         if a1 == a0:
             continue
-        v = ground_v[p].copy()
-        g = ground_g[p].copy()
+        v, g = _point_normal(jp, r, order, a0, a1, ground_v[p], ground_g[p])
         for q in range(a0, a1):
             k = order[q]
-            for i in range(3):
-                for j in range(3):
-                    v[i, j] += jp[k, 0, i] * jp[k, 0, j] + jp[k, 1, i] * jp[k, 1, j]
-                g[i] += jp[k, 0, i] * r[k, 0] + jp[k, 1, i] * r[k, 1]
             for i in range(m):
                 ci = cols[k, i]
                 rhs[ci] += jo[k, 0, i] * r[k, 0] + jo[k, 1, i] * r[k, 1]
@@ -801,21 +814,9 @@ def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, n
                     add(ci, cols[k, j], jo[k, 0, i] * jo[k, 0, j] + jo[k, 1, i] * jo[k, 1, j])
                 for j in range(3):
                     c[k, i, j] = jo[k, 0, i] * jp[k, 0, j] + jo[k, 1, i] * jp[k, 1, j]
-        det = (v[0, 0] * (v[1, 1] * v[2, 2] - v[1, 2] * v[2, 1])
-               - v[0, 1] * (v[1, 0] * v[2, 2] - v[1, 2] * v[2, 0])
-               + v[0, 2] * (v[1, 0] * v[2, 1] - v[1, 1] * v[2, 0]))
-        if not det > 0:
+        vi = _inv3(v)
+        if vi is None:
             continue
-        vi = np.empty((3, 3))
-        vi[0, 0] = (v[1, 1] * v[2, 2] - v[1, 2] * v[2, 1]) / det
-        vi[0, 1] = (v[0, 2] * v[2, 1] - v[0, 1] * v[2, 2]) / det
-        vi[0, 2] = (v[0, 1] * v[1, 2] - v[0, 2] * v[1, 1]) / det
-        vi[1, 0] = (v[1, 2] * v[2, 0] - v[1, 0] * v[2, 2]) / det
-        vi[1, 1] = (v[0, 0] * v[2, 2] - v[0, 2] * v[2, 0]) / det
-        vi[1, 2] = (v[0, 2] * v[1, 0] - v[0, 0] * v[1, 2]) / det
-        vi[2, 0] = (v[1, 0] * v[2, 1] - v[1, 1] * v[2, 0]) / det
-        vi[2, 1] = (v[0, 1] * v[2, 0] - v[0, 0] * v[2, 1]) / det
-        vi[2, 2] = (v[0, 0] * v[1, 1] - v[0, 1] * v[1, 0]) / det
         vinv[p] = vi
         gp[p] = g
         for q in range(a0, a1):
