@@ -636,13 +636,13 @@ def layover_shadow(dem, ox, oy, res, px, py, hp, s_enu, ux, uy, tan_el, hmax, st
 
 @nb.njit(cache=True, nogil=True)
 def _inv3(v):
-    """Inverse of a symmetric positive 3 x 3 matrix by cofactors; None if not positive."""
+    """(ok, inverse) of a symmetric 3 x 3 matrix by cofactors; ok is False unless positive."""
     det = (v[0, 0] * (v[1, 1] * v[2, 2] - v[1, 2] * v[2, 1])
            - v[0, 1] * (v[1, 0] * v[2, 2] - v[1, 2] * v[2, 0])
            + v[0, 2] * (v[1, 0] * v[2, 1] - v[1, 1] * v[2, 0]))
+    vi = np.zeros((3, 3))
     if not det > 0:
-        return None
-    vi = np.empty((3, 3))
+        return False, vi
     vi[0, 0] = (v[1, 1] * v[2, 2] - v[1, 2] * v[2, 1]) / det
     vi[0, 1] = (v[0, 2] * v[2, 1] - v[0, 1] * v[2, 2]) / det
     vi[0, 2] = (v[0, 1] * v[1, 2] - v[0, 2] * v[1, 1]) / det
@@ -652,7 +652,7 @@ def _inv3(v):
     vi[2, 0] = (v[1, 0] * v[2, 1] - v[1, 1] * v[2, 0]) / det
     vi[2, 1] = (v[0, 1] * v[2, 0] - v[0, 0] * v[2, 1]) / det
     vi[2, 2] = (v[0, 0] * v[1, 1] - v[0, 1] * v[1, 0]) / det
-    return vi
+    return True, vi
 
 
 @nb.njit(cache=True, nogil=True)
@@ -700,8 +700,8 @@ def schur_reduce(jo, jp, r, cols, order, starts, ground_v, ground_g, n):
                     s[ci, cols[k, j]] += jo[k, 0, i] * jo[k, 0, j] + jo[k, 1, i] * jo[k, 1, j]
                 for j in range(3):
                     c[k, i, j] = jo[k, 0, i] * jp[k, 0, j] + jo[k, 1, i] * jp[k, 1, j]
-        vi = _inv3(v)
-        if vi is None:
+        ok, vi = _inv3(v)
+        if not ok:
             continue
         vinv[p] = vi
         gp[p] = g
@@ -814,8 +814,8 @@ def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, n
                     add(ci, cols[k, j], jo[k, 0, i] * jo[k, 0, j] + jo[k, 1, i] * jo[k, 1, j])
                 for j in range(3):
                     c[k, i, j] = jo[k, 0, i] * jp[k, 0, j] + jo[k, 1, i] * jp[k, 1, j]
-        vi = _inv3(v)
-        if vi is None:
+        ok, vi = _inv3(v)
+        if not ok:
             continue
         vinv[p] = vi
         gp[p] = g
