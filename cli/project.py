@@ -47,8 +47,7 @@ def run(args) -> int:
         for code in np.unique(proj.status[~proj.valid]):
             log.warning("%d of %d points have no image position: %s", np.sum(proj.status == code),
                         len(pts.ids), STATUS_TEXT[int(code)])
-        inside = proj.valid & (proj.line >= -0.5) & (proj.line <= scene.image.lines - 0.5) & (
-            proj.column >= -0.5) & (proj.column <= scene.image.columns - 0.5)
+        inside = proj.valid & scene.image.contains(proj.line, proj.column)
         if np.sum(proj.valid & ~inside):
             log.warning("%d points project outside the image extent", np.sum(proj.valid & ~inside))
         return 0

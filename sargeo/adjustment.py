@@ -158,11 +158,10 @@ def _ground_weight(known_ecef, sigma_enu):
 
 
 class _Solver:
-    def __init__(self, problem: BlockProblem, opts: AdjustmentOptions, progress=None):
+    def __init__(self, problem: BlockProblem, opts: AdjustmentOptions):
         self.p = problem
         self.o = opts
         self.lay = _Layout(problem, opts)
-        self.progress = progress
         n_p = len(problem.point_ids)
         self.n_p = n_p
         self.by_scene = [np.flatnonzero(problem.meas_scene == s)
@@ -217,8 +216,8 @@ class _Solver:
         return float(c)
 
     def solve_step(self, x, pts, active, weights, used, lam=0.0, lin=None):
-        """One Gauss-Newton / LM step with the Schur complement assembled by the compiled
-        kernel (point by point, no sparse products)."""
+        """One Gauss-Newton / LM step: the point blocks eliminated (Schur complement), the
+        reduced system solved by dense Cholesky, or sparse LU above ``DENSE_LIMIT``."""
         from . import kernels
         if lin is None:
             lin = self.linearise(x, pts, active, weights)
@@ -239,35 +238,39 @@ class _Solver:
             gv[self.ctrl_idx] = self.wg
             d = pts[self.ctrl_idx] - p.known_ecef[self.ctrl_idx]
             gg[self.ctrl_idx] = np.einsum("nij,nj->ni", self.wg, d)
-        if lay.n > DENSE_LIMIT:
-            return self._solve_sparse(x, joa, jpa, r, ca, pi, order, starts, gv, gg, lam, lin)
-        s, rhs, vinv, gp, c = kernels.schur_reduce(joa, jpa, r, ca, order, starts, gv, gg,
-                                                   lay.n)
-        pw = 1.0 / lay.prior_sd ** 2
-        s[np.diag_indices(lay.n)] += pw
-        rhs += pw * x
+        smat, rhs, vinv, gp, c = self._reduced_system(x, joa, jpa, r, ca, pi, order, starts,
+                                                      gv, gg)
         if lam:
-            s[np.diag_indices(lay.n)] *= 1.0 + lam
-        try:
-            cf = scipy.linalg.cho_factor(s, lower=False, check_finite=False)
-        except (np.linalg.LinAlgError, ValueError):
-            raise SolverError("the reduced normal equations are not positive definite "
-                              "(the block is not determined: add control or POS priors)") from None
-        dx = -scipy.linalg.cho_solve(cf, rhs, check_finite=False)
+            smat = smat + sp.diags(lam * smat.diagonal())
+        factors = None
+        if lay.n > DENSE_LIMIT:
+            # large blocks: sparse LU (no precisions are derived in this mode)
+            from scipy.sparse.linalg import splu
+            try:
+                dx = -splu(smat.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(rhs)
+            except RuntimeError:
+                raise SolverError("the reduced normal equations are singular (the block is "
+                                  "not determined: add control or POS priors)") from None
+        else:
+            try:
+                cf = scipy.linalg.cho_factor(smat.toarray(), lower=False, check_finite=False)
+            except (np.linalg.LinAlgError, ValueError):
+                raise SolverError("the reduced normal equations are not positive definite "
+                                  "(the block is not determined: add control or POS "
+                                  "priors)") from None
+            dx = -scipy.linalg.cho_solve(cf, rhs, check_finite=False)
+            factors = (cf, c, ca, order, starts, vinv)
         dp = kernels.schur_back(c, ca, order, starts, vinv, gp, dx)
-        return dx, dp, lin, (cf, c, ca, order, starts, vinv)
+        return dx, dp, lin, factors
 
-
-    def _solve_sparse(self, x, joa, jpa, r, ca, pi, order, starts, gv, gg, lam, lin):
-        """The reduced system of a large block, kept sparse (blocks of co-observed groups)
-        and factorised by SuperLU; no precisions are derived in this mode."""
-        from scipy.sparse.linalg import splu
+    def _reduced_system(self, x, joa, jpa, r, ca, pi, order, starts, gv, gg):
+        """Reduced normal matrix (sparse, priors included) and right-hand side, from blocks of
+        co-observed orientation groups accumulated point by point in a compiled kernel."""
         from . import kernels
         lay = self.lay
         nc, n_groups = lay.nc, len(lay.group_names)
-        meas_group = ca[:, 0] // nc
-        inc = sp.csr_matrix((np.ones(pi.size), (pi, meas_group)), shape=(self.n_p, n_groups))
-        inc.data[:] = 1.0
+        inc = sp.csr_matrix((np.ones(pi.size), (pi, ca[:, 0] // nc)),
+                            shape=(self.n_p, n_groups))
         co = (inc.T @ inc).tocoo()
         table = np.full((n_groups, n_groups), -1, dtype=np.int64)
         table[co.row, co.col] = np.arange(co.nnz)
@@ -277,8 +280,8 @@ class _Solver:
         rows = (co.row[:, None, None] * nc + ii[None]).ravel()
         cols = (co.col[:, None, None] * nc + jj[None]).ravel()
         vals = blocks.ravel()
-        ncal = lay.n - lay.n_orient
-        if ncal:
+        if lay.n > lay.n_orient:
+            # calibration columns: the strip, and its transpose for the orientation rows
             sr, sc = np.nonzero(strip)
             sv = strip[sr, sc]
             orient = sr < lay.n_orient
@@ -287,19 +290,10 @@ class _Solver:
             vals = np.concatenate([vals, sv, sv[orient]])
         pw = 1.0 / lay.prior_sd ** 2
         diag = np.arange(lay.n)
-        smat = sp.csc_matrix((np.concatenate([vals, pw]), (np.concatenate([rows, diag]),
+        smat = sp.csr_matrix((np.concatenate([vals, pw]), (np.concatenate([rows, diag]),
                                                             np.concatenate([cols, diag]))),
                              shape=(lay.n, lay.n))
-        if lam:
-            smat = smat + sp.diags(lam * smat.diagonal())
-        rhs = rhs + pw * x
-        try:
-            dx = -splu(smat, permc_spec="MMD_AT_PLUS_A").solve(rhs)
-        except RuntimeError:
-            raise SolverError("the reduced normal equations are singular (the block is not "
-                              "determined: add control or POS priors)") from None
-        dp = kernels.schur_back(c, ca, order, starts, vinv, gp, dx)
-        return dx, dp, lin, None
+        return smat, rhs + pw * x, vinv, gp, c
 
 
 #: above this many orientation unknowns the reduced system is kept sparse
@@ -363,7 +357,7 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
     counts = np.bincount(p.meas_point, minlength=len(p.point_ids))
     used = (counts >= 2) | (p.control & (counts >= 1))
     unknown = ~np.isfinite(p.known_ecef[:, 0])
-    solver = _Solver(p, opts, progress)
+    solver = _Solver(p, opts)
     pts = initial_points(p, opts)
     used &= np.isfinite(pts[:, 0]) | ~unknown
     active = used[p.meas_point].copy()

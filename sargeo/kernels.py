@@ -670,61 +670,6 @@ def _point_normal(jp, r, order, a0, a1, v0, g0):
 
 
 @nb.njit(cache=True, nogil=True)
-def schur_reduce(jo, jp, r, cols, order, starts, ground_v, ground_g, n):
-    """Reduced normal equations of a block problem with the 3 x 3 point blocks eliminated.
-
-    ``jo`` (k, 2, m) and ``jp`` (k, 2, 3) are the whitened Jacobian blocks of the k active
-    measurements (orientation columns ``cols`` (k, m), point), ``r`` (k, 2) their whitened
-    residuals; ``order`` lists the measurements point by point, point p owning
-    order[starts[p]:starts[p+1]]; ``ground_v`` / ``ground_g`` (n_p, 3, 3) / (n_p, 3) the
-    control-point normal blocks. Returns S = U - W V^-1 W^T (n, n, without the priors),
-    rhs = g_o - W V^-1 g_p, V^-1 (n_p, 3, 3) and g_p (n_p, 3)."""
-    k_all, _, m = jo.shape
-    n_p = starts.size - 1
-    s = np.zeros((n, n))
-    rhs = np.zeros(n)
-    vinv = np.zeros((n_p, 3, 3))
-    gp = np.zeros((n_p, 3))
-    c = np.empty((k_all, m, 3))
-    for p in range(n_p):
-        a0, a1 = starts[p], starts[p + 1]
-        if a1 == a0:
-            continue
-        v, g = _point_normal(jp, r, order, a0, a1, ground_v[p], ground_g[p])
-        for q in range(a0, a1):
-            k = order[q]
-            for i in range(m):
-                ci = cols[k, i]
-                rhs[ci] += jo[k, 0, i] * r[k, 0] + jo[k, 1, i] * r[k, 1]
-                for j in range(m):
-                    s[ci, cols[k, j]] += jo[k, 0, i] * jo[k, 0, j] + jo[k, 1, i] * jo[k, 1, j]
-                for j in range(3):
-                    c[k, i, j] = jo[k, 0, i] * jp[k, 0, j] + jo[k, 1, i] * jp[k, 1, j]
-        ok, vi = _inv3(v)
-        if not ok:
-            continue
-        vinv[p] = vi
-        gp[p] = g
-        # W V^-1 g_p into the rhs and W V^-1 W^T into S, measurement pair by pair
-        for q in range(a0, a1):
-            k = order[q]
-            d = np.zeros((m, 3))
-            for i in range(m):
-                for j in range(3):
-                    d[i, j] = c[k, i, 0] * vi[0, j] + c[k, i, 1] * vi[1, j] + c[k, i, 2] * vi[2, j]
-            for i in range(m):
-                rhs[cols[k, i]] -= d[i, 0] * g[0] + d[i, 1] * g[1] + d[i, 2] * g[2]
-            for q2 in range(a0, a1):
-                k2 = order[q2]
-                for i in range(m):
-                    ci = cols[k, i]
-                    for j in range(m):
-                        s[ci, cols[k2, j]] -= (d[i, 0] * c[k2, j, 0] + d[i, 1] * c[k2, j, 1]
-                                               + d[i, 2] * c[k2, j, 2])
-    return s, rhs, vinv, gp, c
-
-
-@nb.njit(cache=True, nogil=True)
 def schur_back(c, cols, order, starts, vinv, gp, dx):
     """Point updates dp = -V^-1 (g_p + W^T dx) after the reduced solve."""
     n_p = starts.size - 1
@@ -747,7 +692,7 @@ def schur_back(c, cols, order, starts, vinv, gp, dx):
 @nb.njit(cache=True, nogil=True)
 def point_covariance(c, cols, order, starts, vinv, sinv):
     """Point covariances V^-1 + V^-1 W_p^T S^-1 W_p V^-1 (n_p, 3, 3) from the measurement
-    blocks C_k = A_k^T B_k of :func:`schur_reduce` and the inverse reduced matrix."""
+    blocks C_k = A_k^T B_k of :func:`schur_reduce_blocks` and the inverse reduced matrix."""
     n_p = starts.size - 1
     m = cols.shape[1]
     out = np.zeros((n_p, 3, 3))
@@ -780,9 +725,16 @@ def point_covariance(c, cols, order, starts, vinv, sinv):
 @nb.njit(cache=True, nogil=True)
 def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, nc, n_orient,
                         table, n_slots):
-    """As :func:`schur_reduce`, but the orientation part of S is accumulated in nc x nc blocks
-    (one slot per pair of co-observed groups, ``table[ga, gb]``) and the calibration columns
-    in a dense strip (n, n - n_orient): memory grows with the number of overlaps, not n^2."""
+    """Reduced normal equations of a block problem with the 3 x 3 point blocks eliminated.
+
+    ``jo`` (k, 2, m) and ``jp`` (k, 2, 3) are the whitened Jacobian blocks of the k active
+    measurements (orientation columns ``cols`` (k, m), point), ``r`` (k, 2) their whitened
+    residuals; ``order`` lists the measurements point by point, point p owning
+    order[starts[p]:starts[p+1]]; ``ground_v`` / ``ground_g`` the control-point normal
+    blocks. S = U - W V^-1 W^T (without the priors) is accumulated in nc x nc blocks, one slot
+    per pair of co-observed groups (``table[ga, gb]``), and the calibration columns in a dense
+    strip (n, n - n_orient): memory grows with the overlaps, not with n^2. Also returns
+    rhs = g_o - W V^-1 g_p, V^-1 (n_p, 3, 3), g_p and the blocks C_k = A_k^T B_k."""
     k_all, _, m = jo.shape
     n_p = starts.size - 1
     ncal = n - n_orient
@@ -793,13 +745,6 @@ def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, n
     gp = np.zeros((n_p, 3))
     c = np.empty((k_all, m, 3))
 
-    def add(ci, cj, val):
-        if cj >= n_orient:
-            strip[ci, cj - n_orient] += val
-        elif ci < n_orient:
-            blocks[table[ci // nc, cj // nc], ci % nc, cj % nc] += val
-        # (calibration row, orientation column): the transpose of a strip entry
-
     for p in range(n_p):
         a0, a1 = starts[p], starts[p + 1]
         if a1 == a0:
@@ -807,11 +752,18 @@ def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, n
         v, g = _point_normal(jp, r, order, a0, a1, ground_v[p], ground_g[p])
         for q in range(a0, a1):
             k = order[q]
+            slot = table[cols[k, 0] // nc, cols[k, 0] // nc]
             for i in range(m):
                 ci = cols[k, i]
                 rhs[ci] += jo[k, 0, i] * r[k, 0] + jo[k, 1, i] * r[k, 1]
                 for j in range(m):
-                    add(ci, cols[k, j], jo[k, 0, i] * jo[k, 0, j] + jo[k, 1, i] * jo[k, 1, j])
+                    val = jo[k, 0, i] * jo[k, 0, j] + jo[k, 1, i] * jo[k, 1, j]
+                    # columns 0..nc-1 are the group's, the rest calibration; a
+                    # (calibration row, group column) entry is the transpose of a strip entry
+                    if j >= nc:
+                        strip[ci, cols[k, j] - n_orient] += val
+                    elif i < nc:
+                        blocks[slot, i, j] += val
                 for j in range(3):
                     c[k, i, j] = jo[k, 0, i] * jp[k, 0, j] + jo[k, 1, i] * jp[k, 1, j]
         ok, vi = _inv3(v)
@@ -829,9 +781,14 @@ def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, n
                 rhs[cols[k, i]] -= d[i, 0] * g[0] + d[i, 1] * g[1] + d[i, 2] * g[2]
             for q2 in range(a0, a1):
                 k2 = order[q2]
+                slot = table[cols[k, 0] // nc, cols[k2, 0] // nc]
                 for i in range(m):
                     ci = cols[k, i]
                     for j in range(m):
-                        add(ci, cols[k2, j], -(d[i, 0] * c[k2, j, 0] + d[i, 1] * c[k2, j, 1]
-                                               + d[i, 2] * c[k2, j, 2]))
+                        val = -(d[i, 0] * c[k2, j, 0] + d[i, 1] * c[k2, j, 1]
+                                + d[i, 2] * c[k2, j, 2])
+                        if j >= nc:
+                            strip[ci, cols[k2, j] - n_orient] += val
+                        elif i < nc:
+                            blocks[slot, i, j] += val
     return blocks, strip, rhs, vinv, gp, c

@@ -126,8 +126,7 @@ def geocode_tile(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
     ecef = geodetic_to_ecef(np.radians(lat), np.radians(lon), h)
     proj = model.ground_to_image(np.nan_to_num(ecef, nan=0.0))
     im = model.scene.image
-    inside = (proj.valid & np.isfinite(h) & (proj.line >= -0.5) & (proj.line <= im.lines - 0.5)
-              & (proj.column >= -0.5) & (proj.column <= im.columns - 0.5))
+    inside = proj.valid & np.isfinite(h) & im.contains(proj.line, proj.column)
     line = np.where(inside, proj.line, np.nan).reshape(tile.rows, tile.cols)
     col = np.where(inside, proj.column, np.nan).reshape(tile.rows, tile.cols)
     inc = None
@@ -185,8 +184,7 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
     line = w0 * lut[0] + w1 * lut[1] + w2 * lut[2]
     col = w0 * lut[3] + w1 * lut[4] + w2 * lut[5]
     im = model.scene.image
-    inside = ((line >= -0.5) & (line <= im.lines - 0.5) & (col >= -0.5)
-              & (col <= im.columns - 0.5))
+    inside = im.contains(line, col)
     line = np.where(inside, line, np.nan)
     col = np.where(inside, col, np.nan)
     # check against the exact solution
@@ -198,8 +196,7 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
     h_s = dem.sample_geodetic(lon_s, lat_s)
     ex = model.ground_to_image(geodetic_to_ecef(np.radians(lat_s), np.radians(lon_s),
                                                 np.nan_to_num(h_s)))
-    ex_in = (ex.valid & np.isfinite(h_s) & (ex.line >= -0.5) & (ex.line <= im.lines - 0.5)
-             & (ex.column >= -0.5) & (ex.column <= im.columns - 0.5))
+    ex_in = ex.valid & np.isfinite(h_s) & im.contains(ex.line, ex.column)
     got = np.isfinite(line[pr, pc])
     both = ex_in & got
     err = 0.0
@@ -385,8 +382,7 @@ def coverage(model: SensorModel, grid: OutputGrid, dem: Dem, samples: int = 64):
     fill = np.where(np.isfinite(h), h, np.nanmean(dem.heights_m))
     proj = model.ground_to_image(geodetic_to_ecef(np.radians(lat), np.radians(lon), fill))
     im = model.scene.image
-    inside = (proj.valid & (proj.line >= -0.5) & (proj.line <= im.lines - 0.5)
-              & (proj.column >= -0.5) & (proj.column <= im.columns - 0.5))
+    inside = proj.valid & im.contains(proj.line, proj.column)
     frac = float(inside.mean())
     dem_cov = float(np.isfinite(h)[inside].mean()) if inside.any() else 0.0
     return frac, dem_cov

@@ -270,6 +270,14 @@ class ImageGrid:
         return self._per_record(t, shape, lambda r, sel: np.polynomial.polynomial.polyval(
             r_b[sel] - r.sr0_m, np.polynomial.polynomial.polyder(r.srgr))) / self.ground_pixel_m
 
+    def contains(self, line, column, margin: float = 0.5) -> np.ndarray:
+        """True where pixel-centre (line, column) lies within ``margin`` pixels beyond the
+        outermost pixel centres (0.5: inside the image's outer pixel edges; NaN is outside)."""
+        line = np.asarray(line, dtype=float)
+        column = np.asarray(column, dtype=float)
+        return ((line >= -margin) & (line <= self.lines - 1 + margin) & (column >= -margin)
+                & (column <= self.columns - 1 + margin))
+
     @property
     def last_line_time_s(self) -> float:
         if self.bursts is None:

@@ -127,10 +127,6 @@ def _terrain(rng, p: Preset, x, y):
     return z
 
 
-def _utm_epsg(lat, lon) -> str:
-    return utm_crs(lon, lat).to_string()
-
-
 def simulate_block(p: Preset, seed: int = 0) -> Block:
     """Simulate the block of preset ``p`` with random seed ``seed``."""
     rng = np.random.default_rng(seed)
@@ -139,7 +135,7 @@ def simulate_block(p: Preset, seed: int = 0) -> Block:
     half = p.area_m / 2
 
     # DEM in UTM: terrain defined on the centre's local east/north plane
-    crs = _utm_epsg(p.centre_lat_deg, p.centre_lon_deg)
+    crs = utm_crs(p.centre_lon_deg, p.centre_lat_deg).to_string()
     cx, cy = [float(v[0]) for v in from_ecef(to_ecef([p.centre_lon_deg], [p.centre_lat_deg],
                                                      [0.0]), crs)[:2]]
     pad = 4000.0
@@ -217,7 +213,6 @@ def simulate_block(p: Preset, seed: int = 0) -> Block:
             delta_enu = strip_offset + scene_offset + strip_drift * tau
             # truth = POS + delta (SPEC 6 sign): the POS positions are the truth minus delta
             ppos = tpos - delta_enu @ enu0
-            pvel = tvel - (strip_drift + vel_bias) @ enu0
             # POS velocities know no wobble: use the nominal straight-line velocity
             _, nominal_v = synthetic.airborne_track(math.degrees(gs[0]), math.degrees(gs[1]),
                                                     p.flight_height_m, heading, p.speed_mps,
@@ -259,8 +254,7 @@ def simulate_block(p: Preset, seed: int = 0) -> Block:
         model = SensorModel(sc, "rd", cal.replace(
             t_ref_s=0.5 * (sc.image.first_line_time_s + sc.image.last_line_time_s)))
         proj = model.ground_to_image(truth_ecef)
-        inside = proj.valid & (proj.line >= 0) & (proj.line <= p.lines - 1) & (
-            proj.column >= 0) & (proj.column <= p.columns - 1)
+        inside = proj.valid & sc.image.contains(proj.line, proj.column, margin=0.0)
         idx = np.flatnonzero(inside)
         mp.append(idx)
         ms.append(np.full(idx.size, k))
