@@ -22,8 +22,12 @@ def add_arguments(p):
                    help="measurement noise sigma in px (default 0.5)")
     p.add_argument("--images", action="store_true",
                    help="render every scene's amplitude image (forward from radar pixels to the "
-                        "DEM; about 0.1 M pixels/s: use the 'pair' preset for a quick look)")
+                        "DEM; a few M pixels/s: use the 'pair' preset for a quick look)")
     p.add_argument("--looks", type=int, default=1, help="speckle looks of rendered images")
+    p.add_argument("--image-area-m", type=float, default=None,
+                   help="with --images: render only the pixels that image a square of this "
+                        "side at the block centre (zero elsewhere; scenes not seeing it get no "
+                        "image), so that the full-size dengfeng block fits on disk")
 
 
 def run(args) -> int:
@@ -44,9 +48,12 @@ def run(args) -> int:
     images = None
     if args.images:
         from sargeo.simulate import render_images
+        if args.image_area_m is not None and not args.image_area_m > 0:
+            raise InputError("--image-area-m", "value", "a positive side in metres",
+                             got=args.image_area_m)
         total = sum(s.image.lines * s.image.columns for s in block.scenes)
-        log.info("rendering %d images (%.1f M pixels)", len(block.scenes), total / 1e6)
-        images = render_images(block, looks=args.looks,
+        log.info("rendering %d images (up to %.1f M pixels)", len(block.scenes), total / 1e6)
+        images = render_images(block, looks=args.looks, area_m=args.image_area_m,
                                progress=lambda k, n: log.info("rendered %d of %d", k, n))
     write_block(block, args.out, images)
     log.info("%d scenes, %d points, %d measurements written to %s", len(block.scenes),

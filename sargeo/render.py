@@ -1,6 +1,10 @@
 """Simulated SAR amplitude images, rendered forward: every radar pixel is intersected with the
 DEM (image -> ground, a different path from the backward ortho), and its brightness comes from
-a land-cover reflectivity map on the ground, the local incidence angle and speckle."""
+a land-cover reflectivity map on the ground, the local incidence angle and speckle.
+
+The intersection is exact on a node grid every ``step`` pixels and bilinear in between; each
+block of rows is checked against the exact intersection at random pixels and recomputed exactly
+where the interpolated ground point is off by more than ``tol_m``."""
 
 from __future__ import annotations
 
@@ -12,9 +16,29 @@ from .models import SensorModel
 from .projection import image_to_ground
 
 
+def _hash01(i, j, salt: float):
+    """Deterministic pseudo-random values in [0, 1) of integer lattice coordinates."""
+    h = np.sin(i * 12.9898 + j * 78.233 + salt * 37.719) * 43758.5453
+    return h - np.floor(h)
+
+
+def _value_noise(u, v, cell: float, salt: float):
+    """Smooth lattice noise in [0, 1] with feature size ``cell`` metres."""
+    x, y = u / cell, v / cell
+    i, j = np.floor(x), np.floor(y)
+    fx, fy = x - i, y - j
+    fx = fx * fx * (3 - 2 * fx)
+    fy = fy * fy * (3 - 2 * fy)
+    a, b = _hash01(i, j, salt), _hash01(i + 1, j, salt)
+    c, d = _hash01(i, j + 1, salt), _hash01(i + 1, j + 1, salt)
+    return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
+
+
 def reflectivity(east_m, north_m, seed: int = 0) -> np.ndarray:
-    """A land-cover pattern in [0.03, 1]: fields of 40-90 m with their own brightness, a few
-    straight dark roads and bright field edges; ``east_m``/``north_m`` in a local frame."""
+    """A land-cover pattern (sigma0 scale, 0.03 to about 4): fields of 45 x 70 m with their own
+    brightness and a within-field texture at 2-6 m (crops, soil moisture), bright field
+    edges, a few straight dark roads, and sparse bright point scatterers (trees, poles,
+    buildings) on a jittered 11 m lattice; ``east_m``/``north_m`` in a local frame."""
     e = np.asarray(east_m, float)
     n = np.asarray(north_m, float)
     rng = np.random.default_rng(seed)
@@ -24,51 +48,93 @@ def reflectivity(east_m, north_m, seed: int = 0) -> np.ndarray:
     cu, cv = np.floor(u / 70.0), np.floor(v / 45.0)
     h = np.sin(cu * 12.9898 + cv * 78.233 + seed) * 43758.5453
     field = 0.15 + 0.85 * (h - np.floor(h))
+    tex = 0.6 * _value_noise(u, v, 6.0, seed + 1.0) + 0.4 * _value_noise(u, v, 2.0, seed + 2.0)
+    out = field * (0.35 + 1.3 * tex)
+    # point scatterers: one candidate per 11 m cell at a random spot, kept with prob. 0.2
+    pu, pv = np.floor(u / 11.0), np.floor(v / 11.0)
+    keep = _hash01(pu, pv, seed + 3.0) < 0.2
+    su = (pu + 0.15 + 0.7 * _hash01(pu, pv, seed + 4.0)) * 11.0
+    sv = (pv + 0.15 + 0.7 * _hash01(pu, pv, seed + 5.0)) * 11.0
+    r2 = (u - su) ** 2 + (v - sv) ** 2
+    out = out + np.where(keep, 3.0 * np.exp(-r2 / (2 * 0.7 ** 2)), 0.0)
     edge = (np.abs(u / 70.0 - np.round(u / 70.0)) < 0.03) | (np.abs(v / 45.0 - np.round(v / 45.0)) < 0.04)
     road = np.abs(np.sin(2 * np.pi * (0.8 * e + 0.6 * n) / 900.0)) < 0.012
-    out = np.where(edge, 1.0, field)
+    out = np.where(edge, np.maximum(out, 1.0), out)
     return np.where(road, 0.03, out)
 
 
-def render_amplitude(model: SensorModel, dem: Dem, origin_ecef, seed: int = 0,
-                     looks: int = 1, chunk: int = 200_000, pattern_seed: int = 0):
-    """(lines, columns) float32 amplitude of the scene of ``model`` over ``dem``.
-    ``origin_ecef`` fixes the local east/north frame of the reflectivity pattern (the same
-    ground for every scene of a block: same origin and ``pattern_seed``); ``seed`` draws the
-    speckle."""
-    im = model.scene.image
-    rng = np.random.default_rng(seed)
-    g0 = geodetic(np.asarray(origin_ecef, float))[0]
-    r0 = enu_basis(g0[0], g0[1])
-    amp = np.zeros(im.lines * im.columns, np.float32)
-    ll, cc = np.meshgrid(np.arange(im.lines, dtype=float), np.arange(im.columns, dtype=float),
+def _cos_incidence(model: SensorModel, dem: Dem, line, column, p, ok, origin_ecef):
+    """Cosine of the local incidence angle at ground points ``p`` imaged at (line, column)."""
+    gg = geodetic(np.where(ok[:, None], p, origin_ecef))
+    lat, lon = np.degrees(gg[:, 0]), np.degrees(gg[:, 1])
+    d = 5.0
+    dlat = d / 111320.0
+    dlon = d / (111320.0 * np.cos(np.radians(lat)))
+    hx = (dem.sample_geodetic(lon + dlon, lat) - dem.sample_geodetic(lon - dlon, lat)) / (2 * d)
+    hy = (dem.sample_geodetic(lon, lat + dlat) - dem.sample_geodetic(lon, lat - dlat)) / (2 * d)
+    normal = np.stack([-hx, -hy, np.ones_like(hx)], -1)
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    t, _, _ = model.image_times(line, column)
+    s = model.state(t)[:, 0:3]
+    rr = enu_basis(gg[:, 0], gg[:, 1])
+    look = np.einsum("nij,nj->ni", rr, s - p)
+    look /= np.linalg.norm(look, axis=1)[:, None]
+    return np.clip(np.einsum("ij,ij->i", look, normal), 0.02, 1.0)
+
+
+def _ground_block(model, dem, origin, l0, rows, c0, cols, step, tol_m, rng):
+    """Ground points (rows*cols, 3), converged mask and cos(incidence) of a pixel block, by
+    node interpolation checked against the exact intersection."""
+    from . import kernels
+    ll, cc = np.meshgrid(l0 + np.arange(rows, dtype=float), c0 + np.arange(cols, dtype=float),
                          indexing="ij")
     ll, cc = ll.ravel(), cc.ravel()
-    for k in range(0, ll.size, chunk):
-        sl = slice(k, k + chunk)
-        g = image_to_ground(model, ll[sl], cc[sl], dem=dem)
-        p = g.ecef
-        ok = g.converged
-        enu = (p - origin_ecef) @ r0.T
-        refl = reflectivity(enu[:, 0], enu[:, 1], pattern_seed)
-        # local incidence from DEM slopes around the ground point
-        gg = geodetic(np.where(ok[:, None], p, origin_ecef))
-        lat, lon = np.degrees(gg[:, 0]), np.degrees(gg[:, 1])
-        d = 5.0
-        dlat = d / 111320.0
-        dlon = d / (111320.0 * np.cos(np.radians(lat)))
-        hx = (dem.sample_geodetic(lon + dlon, lat) - dem.sample_geodetic(lon - dlon, lat)) / (2 * d)
-        hy = (dem.sample_geodetic(lon, lat + dlat) - dem.sample_geodetic(lon, lat - dlat)) / (2 * d)
-        normal = np.stack([-hx, -hy, np.ones_like(hx)], -1)
-        normal /= np.linalg.norm(normal, axis=1)[:, None]
-        t, _, _ = model.image_times(ll[sl], cc[sl])
-        s = model.state(t)[:, 0:3]
-        rr = enu_basis(gg[:, 0], gg[:, 1])
-        look = np.einsum("nij,nj->ni", rr, s - p)
-        look /= np.linalg.norm(look, axis=1)[:, None]
-        cosi = np.clip(np.einsum("ij,ij->i", look, normal), 0.02, 1.0)
-        sigma0 = refl * cosi ** 2
+    if step > 1 and rows > step and cols > step:
+        nr = np.unique(np.r_[np.arange(0, rows, step), rows - 1]).astype(np.int64)
+        nc = np.unique(np.r_[np.arange(0, cols, step), cols - 1]).astype(np.int64)
+        nl, ncc = np.meshgrid(l0 + nr.astype(float), c0 + nc.astype(float), indexing="ij")
+        g = image_to_ground(model, nl.ravel(), ncc.ravel(), dem=dem)
+        if g.converged.all():
+            cosi = _cos_incidence(model, dem, nl.ravel(), ncc.ravel(), g.ecef, g.converged,
+                                  origin)
+            vals = np.concatenate([(g.ecef - origin).T, cosi[None]]).reshape(4, nr.size, nc.size)
+            out = kernels.bilinear_nodes(nr, nc, vals, rows, cols).reshape(4, -1)
+            p = out[:3].T + origin
+            k = rng.integers(0, ll.size, 48)
+            ex = image_to_ground(model, ll[k], cc[k], dem=dem)
+            if ex.converged.all() and np.abs(ex.ecef - p[k]).max() <= tol_m:
+                return ll, cc, p, np.ones(ll.size, bool), out[3]
+    g = image_to_ground(model, ll, cc, dem=dem)
+    return ll, cc, g.ecef, g.converged, _cos_incidence(model, dem, ll, cc, g.ecef, g.converged,
+                                                       origin)
+
+
+def render_amplitude(model: SensorModel, dem: Dem, origin_ecef, seed: int = 0,
+                     looks: int = 1, pattern_seed: int = 0, window=None, step: int = 8,
+                     tol_m: float = 0.004, block_rows: int = 256):
+    """float32 amplitude of the scene of ``model`` over ``dem``: the whole image, or the pixels
+    ``window`` = (line0, line1, column0, column1) of it (zero outside the window).
+    ``origin_ecef`` fixes the local east/north frame of the reflectivity pattern (the same
+    ground for every scene of a block: same origin and ``pattern_seed``); ``seed`` draws the
+    speckle (``looks``-look gamma intensity)."""
+    im = model.scene.image
+    origin = np.asarray(origin_ecef, float)
+    rng = np.random.default_rng(seed)
+    check_rng = np.random.default_rng(seed + 1)
+    g0 = geodetic(origin)[0]
+    r0 = enu_basis(g0[0], g0[1])
+    l0, l1, c0, c1 = window if window is not None else (0, im.lines, 0, im.columns)
+    l0, c0 = max(int(l0), 0), max(int(c0), 0)
+    l1, c1 = min(int(l1), im.lines), min(int(c1), im.columns)
+    amp = np.zeros((im.lines, im.columns), np.float32)
+    cols = c1 - c0
+    for a in range(l0, l1, block_rows):
+        rows = min(block_rows, l1 - a)
+        _, _, p, ok, cosi = _ground_block(model, dem, origin, a, rows, c0, cols, step, tol_m,
+                                          check_rng)
+        enu = (np.where(ok[:, None], p, origin) - origin) @ r0.T
+        sigma0 = reflectivity(enu[:, 0], enu[:, 1], pattern_seed) * cosi ** 2
         speckle = rng.gamma(looks, 1.0 / looks, sigma0.size)
-        a = np.sqrt(sigma0 * speckle)
-        amp[sl] = np.where(ok & np.isfinite(a), a, 0.0)
-    return amp.reshape(im.lines, im.columns)
+        v = np.sqrt(sigma0 * speckle)
+        amp[a:a + rows, c0:c1] = np.where(ok & np.isfinite(v), v, 0.0).reshape(rows, cols)
+    return amp

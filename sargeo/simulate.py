@@ -291,8 +291,9 @@ def simulate_block(p: Preset, seed: int = 0) -> Block:
 
 
 def write_block(block: Block, out_dir, images=None) -> None:
-    """Write a block in the SPEC section 7 layout; ``images`` (one amplitude array per scene,
-    from :func:`render_images`) go to DIR/images with the reflectivity truth map."""
+    """Write a block in the SPEC section 7 layout; ``images`` (an iterable of one amplitude
+    array or None per scene, from :func:`render_images`) go to DIR/images with the
+    reflectivity truth map. Zero pixels are not imaged (nodata 0)."""
     from pathlib import Path
     from .io.points_csv import write_csv
     from .io.raster import write_geotiff
@@ -301,11 +302,14 @@ def write_block(block: Block, out_dir, images=None) -> None:
     out = Path(out_dir)
     for sub in ("scenes", "truth/scenes"):
         (out / sub).mkdir(parents=True, exist_ok=True)
+    image_iter = iter(images) if images is not None else None
     for k, (sc, tr) in enumerate(zip(block.scenes, block.truth_scenes)):
-        if images is not None:
+        img = next(image_iter) if image_iter is not None else None
+        if img is not None:
             (out / "images").mkdir(exist_ok=True)
-            write_geotiff(out / "images" / f"{sc.id}.tif", images[k][None].astype(np.float32),
-                          None, None, descriptions=["amplitude"])
+            write_geotiff(out / "images" / f"{sc.id}.tif", img[None].astype(np.float32),
+                          None, None, nodata=0.0, descriptions=["amplitude"])
+            del img
             sc = replace(sc, raster=f"../images/{sc.id}.tif", source=None)
             tr = replace(tr, raster=f"../../images/{tr.id}.tif", source=None)
         write_scene(out / "scenes" / f"{sc.id}.json", sc)
@@ -395,18 +399,52 @@ def truth_model(block: Block, k: int) -> SensorModel:
         t_ref_s=0.5 * (sc.image.first_line_time_s + sc.image.last_line_time_s)))
 
 
-def render_images(block: Block, looks: int = 1, progress=None) -> list:
+def image_window(block: Block, k: int, area_m: float, margin_px: int = 64):
+    """(line0, line1, column0, column1) of scene ``k`` that images the ``area_m`` square at the
+    block centre (plus ``margin_px``), or None when the scene does not see it."""
+    from .projection import image_to_ground  # noqa: F401  (documentation of the inverse)
+    half = area_m / 2
+    s = np.linspace(-half, half, 9)
+    e, n = [a.ravel() for a in np.meshgrid(s, s)]
+    o = block_origin(block)
+    g = geodetic(o)[0]
+    flat = o + np.stack([e, n, np.zeros_like(e)], -1) @ enu_basis(g[0], g[1])
+    gg = geodetic(flat)
+    h = block_dem(block).sample_geodetic(np.degrees(gg[:, 1]), np.degrees(gg[:, 0]))
+    pts = geodetic_to_ecef(gg[:, 0], gg[:, 1], h)
+    m = truth_model(block, k)
+    pr = m.ground_to_image(pts)
+    im = block.scenes[k].image
+    ok = pr.valid & im.contains(pr.line, pr.column, margin=4 * margin_px)
+    if not ok.any():
+        return None
+    l0 = max(int(np.floor(pr.line[ok].min())) - margin_px, 0)
+    l1 = min(int(np.ceil(pr.line[ok].max())) + margin_px + 1, im.lines)
+    c0 = max(int(np.floor(pr.column[ok].min())) - margin_px, 0)
+    c1 = min(int(np.ceil(pr.column[ok].max())) + margin_px + 1, im.columns)
+    if l1 - l0 < 2 * margin_px or c1 - c0 < 2 * margin_px:
+        return None
+    return l0, l1, c0, c1
+
+
+def render_images(block: Block, looks: int = 1, progress=None, area_m=None):
     """Amplitude images of every scene, rendered forward with its true geometry over the
-    block's DEM (see :mod:`sargeo.render`)."""
+    block's DEM (see :mod:`sargeo.render`), one at a time (a generator, so a block of large
+    images never sits in memory at once). With ``area_m`` only the pixels imaging that square
+    at the block centre are rendered (zero elsewhere), and scenes that do not see it yield
+    None."""
     from .render import render_amplitude
     dem = block_dem(block)
-    out = []
     for k in range(len(block.scenes)):
-        out.append(render_amplitude(truth_model(block, k), dem, block_origin(block),
-                                    seed=block.seed * 1000 + k, looks=looks))
+        win = None if area_m is None else image_window(block, k, area_m)
+        if area_m is not None and win is None:
+            img = None
+        else:
+            img = render_amplitude(truth_model(block, k), dem, block_origin(block),
+                                   seed=block.seed * 1000 + k, looks=looks, window=win)
         if progress is not None:
             progress(k + 1, len(block.scenes))
-    return out
+        yield img
 
 
 def reflectivity_map(block: Block):
@@ -424,3 +462,34 @@ def reflectivity_map(block: Block):
     g = geodetic(o)[0]
     enu = (p - o) @ enu_basis(g[0], g[1]).T
     return reflectivity(enu[:, 0], enu[:, 1], 0).reshape(dem.heights_m.shape)
+
+
+def transfer_errors(block: Block, view_index, meas_point, meas_view, meas_line, meas_column):
+    """Errors (n, 2) in px (line, column) of tie measurements against the truth: per point the
+    first measurement (its reference) fixes the true ground point (truth model of that scene
+    on the DEM); every other measurement is compared with that point's true image position.
+    Reference rows get 0. ``view_index`` maps the measurement's view to the block's scene."""
+    from .projection import image_to_ground
+    dem = block_dem(block)
+    err = np.full((meas_point.size, 2), np.nan)
+    first = {}
+    for k, p in enumerate(meas_point):
+        first.setdefault(int(p), k)
+    ref_rows = np.array(sorted(first.values()), int)
+    truth_ground = {}
+    for s in np.unique(meas_view[ref_rows]):
+        rows = ref_rows[meas_view[ref_rows] == s]
+        g = image_to_ground(truth_model(block, view_index[s]), meas_line[rows], meas_column[rows],
+                            dem=dem)
+        for r, x in zip(rows, g.ecef):
+            truth_ground[int(meas_point[r])] = x
+    err[ref_rows] = 0.0
+    for s in np.unique(meas_view):
+        rows = np.array([k for k in np.flatnonzero(meas_view == s) if k not in set(ref_rows)], int)
+        if rows.size == 0:
+            continue
+        pts = np.array([truth_ground[int(meas_point[k])] for k in rows])
+        pr = truth_model(block, view_index[s]).ground_to_image(pts)
+        err[rows, 0] = meas_line[rows] - pr.line
+        err[rows, 1] = meas_column[rows] - pr.column
+    return err

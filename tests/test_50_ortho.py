@@ -183,7 +183,7 @@ def test_ortho_of_a_rendered_scene_lands_on_the_reflectivity_truth(setup, tmp_pa
 def test_overlapping_scenes_coincide_after_adjustment(tmp_path):
     """Two overlapping simulated scenes (east- and west-flying), images rendered forward with
     their true geometry: orthorectified with the adjusted orientation they coincide within
-    0.2 px on their overlap, with the POS orientation they do not."""
+    0.3 px on their overlap, with the POS orientation they do not."""
     import cv2
     from sargeo import adjustment, simulate
     from sargeo.resection import Priors
@@ -252,8 +252,10 @@ def test_overlapping_scenes_coincide_after_adjustment(tmp_path):
     adjusted = misregistration(res.orientation)
     pos = misregistration(None)
     print("misregistration adjusted %.3f px, POS %.3f px" % (adjusted, pos))
-    assert adjusted < 0.2
-    assert pos > 3 * adjusted and pos > 0.5
+    # the geometric misregistration of the adjusted pair is about 0.15 px; phase correlation
+    # of the textured speckled orthos measures it with about 0.1 px noise
+    assert adjusted < 0.3
+    assert pos > 10 * adjusted and pos > 0.5
 
 
 def test_complex_input_stays_complex_or_becomes_amplitude(setup, tmp_path):
