@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import add_crs_arg, add_prior_args, load_scene, log, priors_from
+from .common import add_crs_arg, add_prior_args, load_scene, log, priors_from, scene_files
 
 
 def add_arguments(p):
@@ -42,17 +42,6 @@ def add_arguments(p):
     p.add_argument("--plot", help="residual plot of the block (PNG)")
     add_crs_arg(p)
     add_prior_args(p)
-
-
-def _scene_files(items):
-    out = []
-    for it in items:
-        path = Path(it)
-        if path.is_dir():
-            out += sorted(path.glob("*.json")) + sorted(path.glob("*.xml"))
-        else:
-            out.append(path)
-    return out
 
 
 def _control_ids(args):
@@ -80,7 +69,7 @@ def run(args) -> int:
     from sargeo.io.points_csv import read_ground_points, read_measurements
 
     crs = parse_crs(args.crs)
-    files = _scene_files(args.scenes)
+    files = scene_files(args.scenes)
     if not files:
         raise InputError("SCENES", "(arguments)", "at least one scene file")
     scenes = [load_scene(f) for f in files]

@@ -20,6 +20,18 @@ def load_scene(path):
     return scene_json.read_scene(p)
 
 
+def scene_files(items):
+    """Scene files from arguments that are files or folders (their *.json and *.xml)."""
+    out = []
+    for it in items:
+        path = Path(it)
+        if path.is_dir():
+            out += sorted(path.glob("*.json")) + sorted(path.glob("*.xml"))
+        else:
+            out.append(path)
+    return out
+
+
 def load_orientation(path):
     if path is None:
         return None
@@ -62,3 +74,26 @@ def priors_from(args):
         if not v > 0:
             raise InputError("--" + k.replace("_", "-"), "value", "a positive number", got=v)
     return Priors(**vals)
+
+
+class Progress:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, command: str, unit: str):
+        import sys
+        self.out = sys.stderr
+        self.shown = False
+        self.command, self.unit = command, unit
+
+    def __call__(self, done, total):
+        if not self.out.isatty():
+            return
+        n = int(40 * done / total)
+        self.out.write(f"\rsargeo: {self.command} [{'#' * n}{'.' * (40 - n)}] {done}/{total} "
+                       f"{self.unit}")
+        self.out.flush()
+        self.shown = True
+
+    def close(self):
+        if self.shown:
+            self.out.write("\n")

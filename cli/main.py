@@ -13,6 +13,7 @@ COMMANDS = {
     "simulate": ("sargeo_cli.simulate", "write a synthetic block (preset dengfeng or small)"),
     "adjust": ("sargeo_cli.adjust", "block adjustment with POS, GCPs and self-calibration"),
     "ortho": ("sargeo_cli.ortho", "orthorectified GeoTIFF of a scene against a DEM"),
+    "match": ("sargeo_cli.match", "tie-point measurement between overlapping scenes"),
 }
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import add_model_args, load_orientation, load_scene, log
+from .common import Progress, add_model_args, load_orientation, load_scene, log
 
 
 def add_arguments(p):
@@ -83,7 +83,7 @@ def run(args) -> int:
             "SARGEO_RESAMPLING": args.resampling}
     log.info("output grid %d x %d at %.3g m in %s", grid.width, grid.height, grid.resolution,
              grid.crs.name)
-    bar = _Progress()
+    bar = Progress("ortho", "tiles")
     summary = orthorectify(model, raster, dem, grid, args.out, args.resampling, layers,
                            args.amplitude, args.tile_size, tags, multilook=args.multilook,
                            exact=args.exact, compress=args.compress, progress=bar)
@@ -93,27 +93,6 @@ def run(args) -> int:
     if args.quicklook:
         quicklook(args.out, args.quicklook)
     return 0
-
-
-class _Progress:
-    """A one-line progress bar on stderr."""
-
-    def __init__(self):
-        import sys
-        self.out = sys.stderr
-        self.shown = False
-
-    def __call__(self, done, total):
-        if not self.out.isatty():
-            return
-        n = int(40 * done / total)
-        self.out.write(f"\rsargeo: ortho [{'#' * n}{'.' * (40 - n)}] {done}/{total} tiles")
-        self.out.flush()
-        self.shown = True
-
-    def close(self):
-        if self.shown:
-            self.out.write("\n")
 
 
 def quicklook(tif, png, size=1024):

@@ -142,23 +142,39 @@ def ground_nodes(local: Local, dem: Dem, east, north) -> np.ndarray:
     return geodetic_to_ecef(g[:, 0], g[:, 1], h).reshape(np.shape(east) + (3,))
 
 
-def ortho_patch(view: View, local: Local, dem: Dem, centre_en, spacing: float, n: int,
-                filter_nodes: int = 3) -> Optional[np.ndarray]:
-    """Filtered log-amplitude of ``view`` on an n x n north-up grid of ``spacing`` metres centred
-    at ``centre_en`` (east, north offsets from ``local``); None where the grid leaves the image
-    or the DEM, or meets unimaged (zero) pixels."""
-    import cv2
+def patch_lut(view: View, local: Local, dem: Dem, centre_en, spacing: float, n: int,
+              step: int = 4):
+    """(line, column) of ``view`` at the nodes of an n x n north-up grid of ``spacing`` metres
+    centred at ``centre_en`` (east, north offsets from ``local``), on the DEM: exact every
+    ``step`` nodes, bilinear in between (the map-to-image mapping of a patch is smooth; the
+    interpolation error is below 0.01 px for the DEMs here). None off the DEM or the image."""
+    from . import kernels
     k = (np.arange(n) - (n - 1) / 2.0) * spacing
-    ee, nn = np.meshgrid(centre_en[0] + k, centre_en[1] - k)
+    nodes = np.unique(np.r_[np.arange(0, n, step), n - 1]).astype(np.int64)
+    ee, nn = np.meshgrid(centre_en[0] + k[nodes], centre_en[1] - k[nodes])
     pts = ground_nodes(local, dem, ee, nn).reshape(-1, 3)
     if not np.isfinite(pts).all():
         return None
     pr = view.model.ground_to_image(pts)
-    im = view.model.scene.image
-    if not (pr.valid.all() and im.contains(pr.line, pr.column, margin=2.0).all()):
+    if not pr.valid.all():
         return None
-    line = pr.line.reshape(n, n)
-    col = pr.column.reshape(n, n)
+    vals = np.stack([pr.line, pr.column]).reshape(2, nodes.size, nodes.size)
+    lut = kernels.bilinear_nodes(nodes, nodes, vals, n, n)
+    line, col = lut[0], lut[1]
+    if not view.model.scene.image.contains(line, col, margin=2.0).all():
+        return None
+    return line, col
+
+
+def ortho_patch(view: View, local: Local, dem: Dem, centre_en, spacing: float, n: int,
+                filter_nodes: int = 3) -> Optional[np.ndarray]:
+    """Filtered log-amplitude of ``view`` on the n x n grid of :func:`patch_lut`; None where
+    the grid leaves the image or the DEM, or meets unimaged (zero) pixels."""
+    import cv2
+    lut = patch_lut(view, local, dem, centre_en, spacing, n)
+    if lut is None:
+        return None
+    line, col = lut
     # source pixels per node: average that many (in intensity) before resampling
     step_l = np.hypot(np.diff(line, axis=0).mean(), np.diff(line, axis=1).mean())
     step_c = np.hypot(np.diff(col, axis=0).mean(), np.diff(col, axis=1).mean())

@@ -4,7 +4,7 @@ a land-cover reflectivity map on the ground, the local incidence angle and speck
 
 The intersection is exact on a node grid every ``step`` pixels and bilinear in between; each
 block of rows is checked against the exact intersection at random pixels and recomputed exactly
-where the interpolated ground point is off by more than ``tol_m``."""
+where the interpolated ground point is off by more than ``tol_px`` pixels."""
 
 from __future__ import annotations
 
@@ -82,9 +82,9 @@ def _cos_incidence(model: SensorModel, dem: Dem, line, column, p, ok, origin_ece
     return np.clip(np.einsum("ij,ij->i", look, normal), 0.02, 1.0)
 
 
-def _ground_block(model, dem, origin, l0, rows, c0, cols, step, tol_m, rng):
+def _ground_block(model, dem, origin, l0, rows, c0, cols, step, tol_px, rng):
     """Ground points (rows*cols, 3), converged mask and cos(incidence) of a pixel block, by
-    node interpolation checked against the exact intersection."""
+    node interpolation checked against the exact intersection (to ``tol_px`` pixels)."""
     from . import kernels
     ll, cc = np.meshgrid(l0 + np.arange(rows, dtype=float), c0 + np.arange(cols, dtype=float),
                          indexing="ij")
@@ -94,16 +94,38 @@ def _ground_block(model, dem, origin, l0, rows, c0, cols, step, tol_m, rng):
         nc = np.unique(np.r_[np.arange(0, cols, step), cols - 1]).astype(np.int64)
         nl, ncc = np.meshgrid(l0 + nr.astype(float), c0 + nc.astype(float), indexing="ij")
         g = image_to_ground(model, nl.ravel(), ncc.ravel(), dem=dem)
-        if g.converged.all():
-            cosi = _cos_incidence(model, dem, nl.ravel(), ncc.ravel(), g.ecef, g.converged,
-                                  origin)
-            vals = np.concatenate([(g.ecef - origin).T, cosi[None]]).reshape(4, nr.size, nc.size)
-            out = kernels.bilinear_nodes(nr, nc, vals, rows, cols).reshape(4, -1)
-            p = out[:3].T + origin
-            k = rng.integers(0, ll.size, 48)
+        cosi = _cos_incidence(model, dem, nl.ravel(), ncc.ravel(), g.ecef, g.converged, origin)
+        vals = np.concatenate([(g.ecef - origin).T, cosi[None]]).reshape(4, nr.size, nc.size)
+        out = kernels.bilinear_nodes(nr, nc, vals, rows, cols).reshape(4, -1)
+        p = out[:3].T + origin
+        cosi = out[3]
+        ok = np.isfinite(p[:, 0])
+        # check pixels (not on the last row or column: their neighbours give the local
+        # ground size of a pixel, so that the error is judged in pixels)
+        inner = ok.reshape(rows, cols).copy()
+        inner[-1, :] = inner[:, -1] = False
+        good = np.flatnonzero(inner)
+        good = good[ok[good + 1] & ok[good + cols]]
+        if good.size:
+            k = good[rng.integers(0, good.size, 48)]
             ex = image_to_ground(model, ll[k], cc[k], dem=dem)
-            if ex.converged.all() and np.abs(ex.ecef - p[k]).max() <= tol_m:
-                return ll, cc, p, np.ones(ll.size, bool), out[3]
+            jac = np.stack([p[k + cols] - p[k], p[k + 1] - p[k]], -1)  # (n, 3, 2)
+            err_px = np.array([np.linalg.lstsq(j, e, rcond=None)[0]
+                               for j, e in zip(jac, ex.ecef - p[k])])
+            if not (ex.converged.all() and np.abs(err_px).max() <= tol_px):
+                if step > 2:  # denser nodes before falling back to the exact solution
+                    return _ground_block(model, dem, origin, l0, rows, c0, cols, step // 2,
+                                         tol_px, rng)
+                ok[:] = False
+        # exact where a surrounding node failed or the interpolation is not good enough
+        bad = np.flatnonzero(~ok)
+        if bad.size:
+            g = image_to_ground(model, ll[bad], cc[bad], dem=dem)
+            p[bad] = g.ecef
+            ok[bad] = g.converged
+            cosi[bad] = _cos_incidence(model, dem, ll[bad], cc[bad], g.ecef, g.converged,
+                                       origin)
+        return ll, cc, p, ok, cosi
     g = image_to_ground(model, ll, cc, dem=dem)
     return ll, cc, g.ecef, g.converged, _cos_incidence(model, dem, ll, cc, g.ecef, g.converged,
                                                        origin)
@@ -111,7 +133,7 @@ def _ground_block(model, dem, origin, l0, rows, c0, cols, step, tol_m, rng):
 
 def render_amplitude(model: SensorModel, dem: Dem, origin_ecef, seed: int = 0,
                      looks: int = 1, pattern_seed: int = 0, window=None, step: int = 8,
-                     tol_m: float = 0.004, block_rows: int = 256):
+                     tol_px: float = 0.02, block_rows: int = 256):
     """float32 amplitude of the scene of ``model`` over ``dem``: the whole image, or the pixels
     ``window`` = (line0, line1, column0, column1) of it (zero outside the window).
     ``origin_ecef`` fixes the local east/north frame of the reflectivity pattern (the same
@@ -130,7 +152,7 @@ def render_amplitude(model: SensorModel, dem: Dem, origin_ecef, seed: int = 0,
     cols = c1 - c0
     for a in range(l0, l1, block_rows):
         rows = min(block_rows, l1 - a)
-        _, _, p, ok, cosi = _ground_block(model, dem, origin, a, rows, c0, cols, step, tol_m,
+        _, _, p, ok, cosi = _ground_block(model, dem, origin, a, rows, c0, cols, step, tol_px,
                                           check_rng)
         enu = (np.where(ok[:, None], p, origin) - origin) @ r0.T
         sigma0 = reflectivity(enu[:, 0], enu[:, 1], pattern_seed) * cosi ** 2
