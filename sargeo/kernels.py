@@ -322,7 +322,23 @@ def azimuth_condition(p0, p1, p2, buf, wavelength, dop, rref):
     return f, df, r
 
 
-@nb.njit(cache=True, parallel=True, nogil=True)
+
+def _sized(size_of, threshold: int = 20000):
+    """Compile a prange kernel twice: parallel for batches above ``threshold`` items (by
+    ``size_of`` of the arguments), serial below (thread start-up costs more than they do)."""
+    def wrap(fn):
+        par = nb.njit(cache=True, parallel=True, nogil=True)(fn)
+        ser = nb.njit(cache=True, nogil=True)(fn)
+
+        def call(*args):
+            return (par if size_of(*args) > threshold else ser)(*args)
+        call.__doc__ = fn.__doc__
+        call.__name__ = fn.__name__
+        return call
+    return wrap
+
+
+@_sized(lambda points, *a: points.shape[0])
 def solve_azimuth(points, tr, prm, att_t, att_p, att_y, dop,
                   node_t, node_state, tol_s, maxiter, out_t, out_r, out_status, out_iter,
                   out_side):
@@ -526,7 +542,7 @@ def trajectory_many(tr, times):
     return out
 
 
-@nb.njit(cache=True, parallel=True, nogil=True)
+@_sized(lambda node_r, node_c, vals, rows, cols: rows * cols)
 def bilinear_nodes(node_r, node_c, vals, rows, cols):
     """Bilinear interpolation of node values ``vals`` (L, nr, nc), given at integer pixel rows
     ``node_r`` and columns ``node_c`` (increasing), to every pixel of a rows x cols block."""
@@ -555,7 +571,7 @@ def bilinear_nodes(node_r, node_c, vals, rows, cols):
     return out
 
 
-@nb.njit(cache=True, parallel=True, nogil=True)
+@_sized(lambda img, c, r: c.size)
 def bilinear_sample(img, c, r):
     """Bilinear samples of ``img`` at pixel-centre based (column, row) positions (any shape,
     flattened); NaN outside the grid of pixel centres (the last row/column included)."""
