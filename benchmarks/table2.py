@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from sargeo import adjustment, simulate
-from sargeo.geodesy import enu_basis, geodetic
+from sargeo.simulate import check_rms
 from sargeo.resection import Priors
 
 PRIORS = Priors(pos_sigma_m=5.0, pos_drift_sigma_mps=0.05, att_sigma_deg=0.1,
@@ -40,13 +40,6 @@ def problem(block, layout, east_only):
                                    block.meas_point[m], new_index[block.meas_scene[m]],
                                    block.meas_line[m], block.meas_column[m],
                                    np.full(m.sum(), block.preset.sigma_px))
-
-
-def check_rms(block, pts, mask):
-    d = pts[mask] - block.point_truth_ecef[mask]
-    g = geodetic(block.point_truth_ecef[mask])
-    e = np.einsum("nij,nj->ni", enu_basis(g[:, 0], g[:, 1]), d)
-    return float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2))), float(np.sqrt(np.mean(e[:, 2] ** 2)))
 
 
 def main():

@@ -493,3 +493,41 @@ def transfer_errors(block: Block, view_index, meas_point, meas_view, meas_line, 
         err[rows, 0] = meas_line[rows] - pr.line
         err[rows, 1] = meas_column[rows] - pr.column
     return err
+
+
+def check_rms(block: Block, points_ecef, mask) -> tuple:
+    """(plane, height) RMS in metres of ``points_ecef[mask]`` against the block's truth."""
+    d = points_ecef[mask] - block.point_truth_ecef[mask]
+    g = geodetic(block.point_truth_ecef[mask])
+    e = np.einsum("nij,nj->ni", enu_basis(g[:, 0], g[:, 1]), d)
+    return (float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2))),
+            float(np.sqrt(np.mean(e[:, 2] ** 2))))
+
+
+def problem_with_ties(block: Block, layout: str, tie_ids=(), tie_scene=(), tie_line=(),
+                      tie_column=(), tie_sigma=()):
+    """The block as a :class:`sargeo.adjustment.BlockProblem` with GCP ``layout``: the
+    simulator's measurements of the known points, and either its own tie-point measurements
+    (no ``tie_ids``) or the given ones (point ids, scene indices, line, column, sigma_px),
+    e.g. from :func:`sargeo.match.match_block`. Points are the block's followed by new ids."""
+    from .adjustment import BlockProblem
+    p = block.preset
+    keep = block.known[block.meas_point] if len(tie_ids) else np.ones(block.meas_point.size, bool)
+    ids = list(block.point_ids)
+    index = {k: i for i, k in enumerate(ids)}
+    new = [t for t in dict.fromkeys(tie_ids) if t not in index]
+    for t in new:
+        index[t] = len(ids)
+        ids.append(t)
+    n_p = len(ids)
+    known = np.full((n_p, 3), np.nan)
+    known[:len(block.point_ids)][block.known] = block.known_ecef
+    ctrl = np.isin(ids, block.gcp_layouts[layout])
+    tp = np.array([index[t] for t in tie_ids], int)
+    return BlockProblem(block.scenes, tuple(ids), known, np.tile(p.gcp_sigma_m, (n_p, 1)), ctrl,
+                        np.concatenate([block.meas_point[keep], tp]),
+                        np.concatenate([block.meas_scene[keep], np.asarray(tie_scene, int)]),
+                        np.concatenate([block.meas_line[keep], np.asarray(tie_line, float)]),
+                        np.concatenate([block.meas_column[keep], np.asarray(tie_column, float)]),
+                        np.concatenate([np.full(keep.sum(), p.sigma_px),
+                                        np.asarray(tie_sigma, float)]))
