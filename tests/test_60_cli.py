@@ -299,3 +299,78 @@ def test_ortho_main_job_on_the_sample(tmp_path, capsys):
     code, _, err = run(capsys, "ortho", s / "scene.json", "--dem", s / "dem.tif", "--crs",
                        "EPSG:99999999", "--out", tmp_path / "bad.tif")
     assert code == 2 and "--crs" in err and not (tmp_path / "bad.tif").exists()
+
+
+@pytest.fixture(scope="module")
+def pair_block(tmp_path_factory):
+    """`sargeo simulate pair --images` (single-look), written once for the match tests."""
+    from sargeo import simulate
+    d = tmp_path_factory.mktemp("pair")
+    b = simulate.simulate_block(simulate.preset("pair"), seed=5)
+    simulate.write_block(b, d, simulate.render_images(b, looks=1))
+    return d
+
+
+def test_match_writes_measurements_that_adjust_reads(pair_block, tmp_path, capsys):
+    d = pair_block
+    out, rep, png = tmp_path / "m.csv", tmp_path / "r.json", tmp_path / "p.png"
+    code, text, err = run(capsys, "match", d / "scenes", "--dem", d / "dem.tif", "--out", out,
+                          "--spacing", 30, "--points", d / "points.csv",
+                          "--reference-measurements", d / "measurements.csv",
+                          "--report", rep, "--plot", png)
+    assert code == 0, err
+    assert "tie points per overlap" in text and "points/s" in text
+    rows = read_rows(out)
+    assert {r["scene_id"] for r in rows} == {"E1-01", "W1-01"}
+    assert all(float(r["sigma_px"]) > 0 for r in rows)
+    ties = {r["point_id"] for r in rows if r["point_id"].startswith("M")}
+    known = {r["point_id"] for r in rows if r["point_id"].startswith("K")}
+    assert len(ties) >= 15 and len(known) >= 5
+    d_rep = json.loads(rep.read_text())
+    assert d_rep["overlaps"][0]["tie_points"] >= 20
+    assert len(d_rep["attempts"]) == d_rep["pair_attempts"]
+    assert png.stat().st_size > 1000
+    # the reference measurement of a known point is kept as given
+    given = {(r["point_id"], r["scene_id"]): r for r in read_rows(d / "measurements.csv")}
+    for r in rows:
+        g = given.get((r["point_id"], r["scene_id"]))
+        if g is not None and r["point_id"] in known:
+            break
+    else:
+        pytest.fail("no known point kept its reference measurement")
+    assert abs(float(r["line"]) - float(g["line"])) < 1e-6
+    lay = json.loads((d / "gcp_layouts.json").read_text())
+    code, _, err = run(capsys, "adjust", d / "scenes", "--measurements", out, "--points",
+                       d / "points.csv", "--control", ",".join(lay["5"]), "--self-calibration",
+                       "--out", tmp_path / "o.json", "--report", tmp_path / "a.json",
+                       "--points-out", tmp_path / "p.csv")
+    assert code == 0, err
+
+
+def test_match_bad_input_is_named_and_the_rest_is_matched(pair_block, tmp_path, capsys):
+    d = tmp_path / "b"
+    shutil.copytree(pair_block, d)
+    # a third scene far off the DEM: reported, the pair still matched
+    far = json.loads((d / "scenes" / "W1-01.json").read_text())
+    far["id"] = "FAR"
+    far["trajectory"]["positions_m"] = [[x + 30000.0, y, z] for x, y, z in
+                                        far["trajectory"]["positions_m"]]
+    (d / "scenes" / "FAR.json").write_text(json.dumps(far))
+    code, _, err = run(capsys, "match", d / "scenes", "--dem", d / "dem.tif", "--out",
+                       tmp_path / "m.csv", "--spacing", 60)
+    assert code == 0, err
+    assert "FAR.json" in err and "does not cover" in err
+    # an image missing: one scene left, nothing to match with
+    (d / "images" / "W1-01.tif").unlink()
+    (d / "scenes" / "FAR.json").unlink()
+    code, _, err = run(capsys, "match", d / "scenes", "--dem", d / "dem.tif", "--out",
+                       tmp_path / "m2.csv", "--spacing", 60)
+    assert code == 2
+    assert "W1-01.tif does not exist" in err and "at least two scenes" in err
+    assert "Traceback" not in err and not (tmp_path / "m2.csv").exists()
+    code, _, err = run(capsys, "match", d / "scenes", "--dem", tmp_path / "none.tif", "--out",
+                       tmp_path / "m3.csv")
+    assert code == 2 and "none.tif" in err
+    code, _, err = run(capsys, "match", d / "scenes", "--dem", d / "dem.tif", "--out",
+                       tmp_path / "m3.csv", "--spacing", -5)
+    assert code == 2 and "--spacing" in err
