@@ -43,20 +43,20 @@ def render(block, out_dir, area_m, looks):
     simulate.write_block(block, out_dir, images)
 
 
-def run_match(block, views, index, o, area_m=None):
+def run_match(block, views, o, area_m=None):
     dem = simulate.block_dem(block)
-    cand = match.grid_candidates(views, dem, o.spacing_m, o.template_m / 2 + 8)
+    within = None
     if area_m is not None:  # only where the images were rendered
-        g = geodetic(simulate.block_origin(block))[0]
-        enu = (cand.ecef - simulate.block_origin(block)) @ enu_basis(g[0], g[1]).T
-        inside = np.all(np.abs(enu[:, :2]) <= area_m / 2 - o.template_m / 2, axis=1)
-        cand = match.Candidates(tuple(np.array(cand.ids)[inside]), cand.ecef[inside],
-                                cand.visible[inside], cand.ref_scene[inside],
-                                cand.ref_line[inside], cand.ref_column[inside])
+        origin = simulate.block_origin(block)
+        g = geodetic(origin)[0]
+        r = enu_basis(g[0], g[1])
+
+        def within(ecef):
+            enu = (ecef - origin) @ r.T
+            return np.all(np.abs(enu[:, :2]) <= area_m / 2 - o.template_m / 2, axis=1)
     t0 = time.perf_counter()
-    res = match.match_block(views, dem, cand, o)
-    dt = time.perf_counter() - t0
-    return res, dt
+    res = match.match_scenes(views, dem, o, within=within)
+    return res, time.perf_counter() - t0
 
 
 def report(block, res, index, dt):
@@ -97,7 +97,7 @@ def e2e(seed, looks, work):
         render(block, d, None, looks)
         print(f"rendered the small block in {time.perf_counter() - t:.0f} s")
     views, index = views_of(block, d / "images")
-    res, dt = run_match(block, views, index, match.MatchOptions(spacing_m=100.0))
+    res, dt = run_match(block, views, match.MatchOptions(spacing_m=100.0))
     report(block, res, index, dt)
     priors = Priors(pos_sigma_m=5.0, pos_drift_sigma_mps=0.05, att_sigma_deg=0.1,
                     att_drift_sigma_degps=0.01, cal_sigma_px=20.0)
@@ -126,6 +126,7 @@ def main():
     ap.add_argument("--area-m", type=float, default=1200.0)
     ap.add_argument("--spacing", type=float, default=100.0)
     ap.add_argument("--looks", type=int, default=1)
+    ap.add_argument("--template-m", type=float, default=match.MatchOptions.template_m)
     ap.add_argument("--e2e", action="store_true")
     a = ap.parse_args()
     block = simulate.simulate_block(simulate.preset("dengfeng"), a.seed)
@@ -135,7 +136,8 @@ def main():
         render(block, d, a.area_m, a.looks)
         print(f"rendered in {time.perf_counter() - t:.0f} s")
     views, index = views_of(block, d / "images")
-    res, dt = run_match(block, views, index, match.MatchOptions(spacing_m=a.spacing), a.area_m)
+    res, dt = run_match(block, views, match.MatchOptions(spacing_m=a.spacing,
+                                                                 template_m=a.template_m), a.area_m)
     report(block, res, index, dt)
     if a.e2e:
         e2e(a.seed, a.looks, a.dir)

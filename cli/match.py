@@ -37,7 +37,7 @@ def add_arguments(p):
                    help="measurements CSV: the first row of a known point is its reference "
                         "measurement, transferred to the other scenes")
     p.add_argument("--template-m", type=float, default=None,
-                   help="fine template side on the ground (m, default 100)")
+                   help="fine template side on the ground (m, default 140)")
     p.add_argument("--pos-sigma-m", type=float, default=2.0,
                    help="POS position uncertainty per axis (m): sizes the search windows")
     p.add_argument("--range-sigma-m", type=float, default=3.0,
@@ -97,8 +97,7 @@ def run(args) -> int:
     from sargeo.errors import InputError
     from sargeo.io.points_csv import write_csv
     from sargeo.io.raster import read_dem
-    from sargeo.match import (MatchOptions, grid_candidates, known_candidates, match_block,
-                              merge_candidates)
+    from sargeo.match import MatchOptions, match_scenes
     _positive("--spacing", args.spacing)
     for name in ("template_m", "pos_sigma_m", "range_sigma_m"):
         v = getattr(args, name)
@@ -124,9 +123,16 @@ def run(args) -> int:
         kw["template_m"] = args.template_m
     o = MatchOptions(**kw)
     reach = o.template_m / 2 + 4 * o.coarse_spacing_m
-    cand = grid_candidates(views, dem, o.spacing_m, reach)
-    if args.points:
-        cand = merge_candidates(cand, _known(args, views, dem, reach))
+    extra = _known(args, views, dem, reach) if args.points else None
+    bar = Progress("match", "pairs")
+    t0 = time.perf_counter()
+    try:
+        res = match_scenes(views, dem, o, extra, progress=bar)
+    finally:
+        bar.close()
+        for v in views:
+            v.image.close()
+    cand = res.candidates
     seen = cand.visible.sum(axis=0)
     for v, n in zip(views, seen):
         if n == 0:
@@ -134,15 +140,6 @@ def run(args) -> int:
                         "matched", v.id)
     if len(cand.ids) == 0:
         raise InputError("SCENES", "footprint", "scenes that overlap on the DEM")
-    log.info("%d scenes, %d candidate points", len(views), len(cand.ids))
-    bar = Progress("match", "pairs")
-    t0 = time.perf_counter()
-    try:
-        res = match_block(views, dem, cand, o, progress=bar)
-    finally:
-        bar.close()
-        for v in views:
-            v.image.close()
     seconds = time.perf_counter() - t0
     rows = [(cand.ids[p], ids[s], ln, co, sg) for p, s, ln, co, sg in
             zip(res.meas_point, res.meas_view, res.meas_line, res.meas_column, res.meas_sigma)]

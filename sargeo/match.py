@@ -46,7 +46,7 @@ class MatchOptions:
     """Matching parameters; lengths on the ground in metres."""
 
     spacing_m: float = 150.0          # candidate grid over the overlaps
-    template_m: float = 100.0         # fine template side (single-look speckle needs it large)
+    template_m: float = 140.0         # fine template side (single-look speckle needs it large)
     coarse_template_m: float = 72.0   # coarse template side
     coarse_spacing_m: float = 2.0     # coarse patch spacing
     pos_sigma_m: float = 2.0          # POS position uncertainty per axis (1 sigma)
@@ -567,25 +567,19 @@ def geometric_inliers(line, col, resid, o: MatchOptions, rng) -> tuple:
     return inl, sigma
 
 
-def match_block(views: Sequence[View], dem: Dem, candidates: Candidates,
-                o: MatchOptions = MatchOptions(),
-                progress: Optional[Callable] = None) -> BlockMatch:
-    """Measure every candidate in every view that sees it: one reference view per point (the
-    given reference measurement, else the view with the finest ground pixel), matched into
-    each other view, then geometric outlier rejection per (reference, view) pair."""
-    c = candidates
+def _measure(views, dem, c: Candidates, o: MatchOptions, progress=None, offset: int = 0):
+    """First stage of :func:`match_block`: every candidate matched from its reference view
+    into the other views that see it. Returns (rows, attempts); point indices are shifted by
+    ``offset``."""
     nv = len(views)
-    # reference view per point: finest ground-range pixel among the views that see it
     gp = np.full(c.visible.shape, np.inf)
     for s, v in enumerate(views):
         idx = np.flatnonzero(c.visible[:, s])
         if idx.size:
             gp[idx, s] = ground_pixel_m(v, c.ecef[idx])
     ref = np.where(c.ref_scene >= 0, c.ref_scene, np.argmin(gp, axis=1))
-    attempts = []
-    rows = []  # point, view, line, column, predicted line, predicted column, ref
-    todo = [(p, s) for p in range(len(c.ids)) for s in range(nv)
-            if c.visible[p, s] and s != ref[p]]
+    attempts, rows = [], []
+    total = int(c.visible.sum() - np.count_nonzero(c.visible[np.arange(len(c.ids)), ref]))
     done = 0
     for p in range(len(c.ids)):
         r = int(ref[p])
@@ -608,19 +602,23 @@ def match_block(views: Sequence[View], dem: Dem, candidates: Candidates,
                 m = replace_status(PairMatch((np.nan, np.nan), np.nan, np.nan, np.nan, np.nan,
                                              np.nan, np.nan, np.nan), "error")
             done += 1
-            a = {"point": p, "ref": r, "view": s, "status": m.status, "ncc": m.ncc,
-                 "coarse_ncc": m.coarse_ncc, "peak_ratio": m.ratio, "back_nodes": m.back_nodes,
-                 "shift_en_m": list(m.shift_en)}
-            attempts.append(a)
+            attempts.append({"point": p + offset, "ref": r, "view": s, "status": m.status,
+                             "ncc": m.ncc, "coarse_ncc": m.coarse_ncc, "peak_ratio": m.ratio,
+                             "back_nodes": m.back_nodes, "shift_en_m": list(m.shift_en)})
             if m.status == "ok":
                 pr = views[s].model.ground_to_image(X[None])
-                got.append((s, m.line, m.column, float(pr.line[0]), float(pr.column[0]),
-                            len(attempts) - 1))
+                got.append([s, m.line, m.column, float(pr.line[0]), float(pr.column[0]),
+                            len(attempts) - 1])
             if progress is not None:
-                progress(done, len(todo))
+                progress(done, max(total, done))
         if got:
-            rows.append((p, r, ref_line, ref_col, got))
-    # geometric rejection per (reference, view) pair
+            rows.append((p + offset, r, ref_line, ref_col, got))
+    return rows, attempts
+
+
+def _finish(views, c: Candidates, rows, attempts, o: MatchOptions) -> BlockMatch:
+    """Second stage: geometric rejection per (reference, view) pair and the measurement
+    list."""
     rng = np.random.default_rng(o.seed)
     by_pair = {}
     for p, r, _, _, got in rows:
@@ -649,3 +647,80 @@ def match_block(views: Sequence[View], dem: Dem, candidates: Candidates,
     return BlockMatch(c, tuple(v.id for v in views), np.array(mp, int), np.array(mv, int),
                       np.array(ml, float), np.array(mc, float), np.array(ms, float), attempts,
                       {f"{views[a].id}>{views[b].id}": v for (a, b), v in pair_sigma.items()})
+
+
+def match_block(views: Sequence[View], dem: Dem, candidates: Candidates,
+                o: MatchOptions = MatchOptions(),
+                progress: Optional[Callable] = None) -> BlockMatch:
+    """Measure every candidate in every view that sees it: one reference view per point (the
+    given reference measurement, else the view with the finest ground pixel), matched into
+    each other view, then geometric outlier rejection per (reference, view) pair."""
+    rows, attempts = _measure(views, dem, candidates, o, progress)
+    return _finish(views, candidates, rows, attempts, o)
+
+
+def _pair_counts(rows, nv) -> np.ndarray:
+    """(nv, nv) number of points with accepted measurements in both views."""
+    n = np.zeros((nv, nv), int)
+    for p, r, _, _, got in rows:
+        vs = sorted({r} | {g[0] for g in got})
+        for i in vs:
+            for j in vs:
+                n[i, j] += 1
+    return n
+
+
+def match_scenes(views: Sequence[View], dem: Dem, o: MatchOptions = MatchOptions(),
+                 extra: Optional[Candidates] = None, min_per_overlap: int = 10,
+                 within=None, progress: Optional[Callable] = None) -> BlockMatch:
+    """The block: candidates on the ``o.spacing_m`` grid (plus ``extra``, e.g. known points),
+    matched; then every overlap (pair of views sharing grid candidates) left with fewer than
+    ``min_per_overlap`` tie points gets candidates from a grid three times denser inside it,
+    spread evenly, and those are matched too. ``within`` (a function of ECEF (n, 3) -> mask)
+    restricts the candidates, e.g. to where images exist."""
+    reach = o.template_m / 2 + 4 * o.coarse_spacing_m
+
+    def restrict(c):
+        if within is None:
+            return c
+        keep = np.asarray(within(c.ecef), bool)
+        return Candidates(tuple(np.array(c.ids, dtype=object)[keep]), c.ecef[keep],
+                          c.visible[keep], c.ref_scene[keep], c.ref_line[keep],
+                          c.ref_column[keep])
+    cand = restrict(grid_candidates(views, dem, o.spacing_m, reach))
+    if extra is not None:
+        cand = merge_candidates(cand, extra)
+    nv = len(views)
+    rows, attempts = _measure(views, dem, cand, o, progress)
+    counts = _pair_counts(rows, nv)
+    vis = cand.visible.astype(int)
+    shared = vis.T @ vis
+    short = [(i, j) for i in range(nv) for j in range(i + 1, nv)
+             if shared[i, j] > 0 and counts[i, j] < min_per_overlap]
+    if short:
+        fine = restrict(grid_candidates(views, dem, o.spacing_m / 3, reach, prefix="D"))
+        have = {tuple(np.round(x, 1)) for x in cand.ecef}
+        pick = set()
+        for i, j in short:
+            idx = [k for k in np.flatnonzero(fine.visible[:, i] & fine.visible[:, j])
+                   if tuple(np.round(fine.ecef[k], 1)) not in have]
+            need = 2 * (min_per_overlap - counts[i, j])
+            if idx:
+                step = max(1, len(idx) // need)
+                pick.update(idx[::step][:need])
+        if pick:
+            sel = np.array(sorted(pick))
+            n0 = len(cand.ids)
+            dense = Candidates(tuple(f"D{n0 + k + 1:05d}" for k in range(sel.size)),
+                               fine.ecef[sel], fine.visible[sel], fine.ref_scene[sel],
+                               fine.ref_line[sel], fine.ref_column[sel])
+            log.info("%d overlaps with fewer than %d tie points: %d more candidates", len(short),
+                     min_per_overlap, sel.size)
+            rows2, att2 = _measure(views, dem, dense, o, progress, offset=n0)
+            for r_ in rows2:
+                for g in r_[4]:
+                    g[5] += len(attempts)
+            rows += rows2
+            attempts += att2
+            cand = merge_candidates(cand, dense)
+    return _finish(views, cand, rows, attempts, o)

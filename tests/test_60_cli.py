@@ -315,7 +315,7 @@ def test_match_writes_measurements_that_adjust_reads(pair_block, tmp_path, capsy
     d = pair_block
     out, rep, png = tmp_path / "m.csv", tmp_path / "r.json", tmp_path / "p.png"
     code, text, err = run(capsys, "match", d / "scenes", "--dem", d / "dem.tif", "--out", out,
-                          "--spacing", 30, "--points", d / "points.csv",
+                          "--spacing", 30, "--template-m", 80, "--points", d / "points.csv",
                           "--reference-measurements", d / "measurements.csv",
                           "--report", rep, "--plot", png)
     assert code == 0, err
