@@ -53,13 +53,14 @@ def run_match(block, views, o, area_m=None):
 
         def within(ecef):
             enu = (ecef - origin) @ r.T
-            return np.all(np.abs(enu[:, :2]) <= area_m / 2 - o.template_m / 2, axis=1)
+            # room for the template and a search window inside the rendered pixels
+            return np.all(np.abs(enu[:, :2]) <= area_m / 2 - o.template_m / 2 - 20, axis=1)
     t0 = time.perf_counter()
     res = match.match_scenes(views, dem, o, within=within)
     return res, time.perf_counter() - t0
 
 
-def report(block, res, index, dt):
+def report(block, res, index, dt, spacing):
     st = {}
     for a in res.attempts:
         st[a["status"]] = st.get(a["status"], 0) + 1
@@ -80,9 +81,22 @@ def report(block, res, index, dt):
     sig = [v for v in res.pair_sigma.values() if np.isfinite(v)]
     print(f"estimated precision per coordinate: median {np.median(sig):.3f} px; actual RMS "
           f"per coordinate {np.sqrt(np.mean(err[other] ** 2)):.3f} px")
-    print(f"{len(over)} overlaps (scene pairs sharing candidates): tie points per overlap "
-          f"min {ties.min()}, median {np.median(ties):g}; overlaps with fewer than 10: "
-          f"{int((ties < 10).sum())}")
+    cell = spacing ** 2
+    big = [o for o in over if (o["area_m2"] or 0) >= cell]
+    small = [o for o in over if (o["area_m2"] or 0) < cell]
+    tb = np.array([o["tie_points"] for o in big])
+    print(f"{len(over)} overlaps (scene pairs that see common ground with room for a "
+          f"template); {len(big)} of at least one grid cell ({spacing:g} m square): tie points "
+          f"per overlap min {tb.min()}, median {np.median(tb):g}, fewer than 10: "
+          f"{int((tb < 10).sum())}")
+    for o in big:
+        if o["tie_points"] < 10:
+            print(f"  {o['scenes'][0]} / {o['scenes'][1]}: {o['area_m2']:.0f} m2, "
+                  f"{o['tie_points']} tie points")
+    if small:
+        ts = np.array([o["tie_points"] for o in small])
+        print(f"{len(small)} slivers smaller than a grid cell: tie points min {ts.min()}, "
+              f"median {np.median(ts):g}")
     print(f"time {dt:.1f} s: {len(res.attempts) / dt:.1f} pair measurements/s, "
           f"{n_pts / dt:.1f} points/s (2 cores)")
     return e
@@ -98,7 +112,7 @@ def e2e(seed, looks, work):
         print(f"rendered the small block in {time.perf_counter() - t:.0f} s")
     views, index = views_of(block, d / "images")
     res, dt = run_match(block, views, match.MatchOptions(spacing_m=100.0))
-    report(block, res, index, dt)
+    report(block, res, index, dt, 100.0)
     priors = Priors(pos_sigma_m=5.0, pos_drift_sigma_mps=0.05, att_sigma_deg=0.1,
                     att_drift_sigma_degps=0.01, cal_sigma_px=20.0)
     opts = adjustment.AdjustmentOptions(self_calibration=True, priors=priors,
@@ -130,7 +144,7 @@ def main():
     ap.add_argument("--e2e", action="store_true")
     a = ap.parse_args()
     block = simulate.simulate_block(simulate.preset("dengfeng"), a.seed)
-    d = Path(a.dir) / f"dengfeng-{a.seed}-{a.area_m:g}-{a.looks}"
+    d = Path(a.dir) / f"dengfeng-{a.seed}-{a.area_m:g}-{a.looks}-m400"
     if not (d / "images").exists():
         t = time.perf_counter()
         render(block, d, a.area_m, a.looks)
@@ -138,7 +152,7 @@ def main():
     views, index = views_of(block, d / "images")
     res, dt = run_match(block, views, match.MatchOptions(spacing_m=a.spacing,
                                                                  template_m=a.template_m), a.area_m)
-    report(block, res, index, dt)
+    report(block, res, index, dt, a.spacing)
     if a.e2e:
         e2e(a.seed, a.looks, a.dir)
 

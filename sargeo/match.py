@@ -61,6 +61,7 @@ class MatchOptions:
     max_residual_px: float = 0.6      # floor of the geometric rejection threshold
     rejection_k: float = 4.0          # geometric rejection at k robust sigmas
     min_sigma_px: float = 0.05
+    min_incidence_deg: float = 15.0   # no tie points nearer nadir (see visibility)
     seed: int = 0
 
 
@@ -303,14 +304,21 @@ def match_one(ref: View, other: View, ecef, dem: Dem, o: MatchOptions = MatchOpt
     radius = min(o.search_k * math.sqrt(max(cov[0, 0], cov[1, 1])), o.max_search_m)
     gc = o.coarse_spacing_m
     nt = _odd(o.coarse_template_m / gc)
-    ns = nt + 2 * int(math.ceil(radius / gc))
     cache = ref_patch_cache if ref_patch_cache is not None else {}
     key = ("coarse", nt)
     if key not in cache:
         cache[key] = ortho_patch(ref, local, dem, (0.0, 0.0), gc, nt, o.filter_nodes)
     tpl = cache[key]
-    srch = ortho_patch(other, local, dem, (0.0, 0.0), gc, ns, o.filter_nodes)
-    if tpl is None or srch is None:
+    if tpl is None:
+        return replace_status(nan, "outside")
+    # near the image border the search window shrinks until it fits (a true shift beyond
+    # it then puts the peak on the border, which is refused)
+    srch = None
+    while srch is None and radius >= 4 * gc:
+        ns = nt + 2 * int(math.ceil(radius / gc))
+        srch = ortho_patch(other, local, dem, (0.0, 0.0), gc, ns, o.filter_nodes)
+        radius *= 0.6
+    if srch is None:
         return replace_status(nan, "outside")
     cpk = correlate(srch, tpl)
     if cpk is None or not np.isfinite(cpk.dx):
@@ -388,20 +396,28 @@ def _en_offsets(ecef: np.ndarray, east, north) -> np.ndarray:
     return ecef + east * enu[:, 0] + north * enu[:, 1]
 
 
-def visibility(views: Sequence[View], ecef: np.ndarray, reach_m: float) -> np.ndarray:
-    """(N, S): point N lies in view S with a ground disc of ``reach_m`` around it."""
+def visibility(views: Sequence[View], ecef: np.ndarray, reach_m: float,
+               min_incidence_deg: float = 15.0) -> np.ndarray:
+    """(N, S): point N lies in view S with a ground disc of ``reach_m`` around it, seen at an
+    incidence of at least ``min_incidence_deg`` (near nadir the ground-range pixel grows
+    without bound and a metre of DEM error moves the ground point by cot(incidence) metres:
+    no place for tie points)."""
     out = np.ones((ecef.shape[0], len(views)), dtype=bool)
     probes = [(0.0, 0.0), (reach_m, 0.0), (-reach_m, 0.0), (0.0, reach_m), (0.0, -reach_m)]
+    sin_min = math.sin(math.radians(min_incidence_deg))
     for s, v in enumerate(views):
         im = v.model.scene.image
         for de, dn in probes:
             pr = v.model.ground_to_image(_en_offsets(ecef, de, dn))
             out[:, s] &= pr.valid & im.contains(pr.line, pr.column, margin=4.0)
+        idx = np.flatnonzero(out[:, s])
+        if idx.size:
+            out[idx, s] = _incidence(v, ecef[idx])[0] >= sin_min
     return out
 
 
 def grid_candidates(views: Sequence[View], dem: Dem, spacing_m: float, reach_m: float,
-                    prefix: str = "M") -> Candidates:
+                    prefix: str = "M", min_incidence_deg: float = 15.0) -> Candidates:
     """A regular grid (``spacing_m``, in the UTM zone of the block) over the views' footprints,
     on the DEM, kept where at least two views see it."""
     from .geodesy import transform_xy, utm_crs
@@ -421,7 +437,7 @@ def grid_candidates(views: Sequence[View], dem: Dem, spacing_m: float, reach_m: 
     h = dem.sample_geodetic(glon, glat)
     ok = np.isfinite(h)
     ecef = geodetic_to_ecef(np.radians(glat[ok]), np.radians(glon[ok]), h[ok])
-    vis = visibility(views, ecef, reach_m)
+    vis = visibility(views, ecef, reach_m, min_incidence_deg)
     keep = vis.sum(axis=1) >= 2
     n = int(keep.sum())
     ids = tuple(f"{prefix}{k + 1:05d}" for k in range(n))
@@ -430,7 +446,7 @@ def grid_candidates(views: Sequence[View], dem: Dem, spacing_m: float, reach_m: 
 
 
 def known_candidates(views: Sequence[View], dem: Dem, ids, ecef, reach_m: float,
-                     ref=None) -> Candidates:
+                     ref=None, min_incidence_deg: float = 15.0) -> Candidates:
     """Known points (GCP or check points) as candidates. ``ref`` maps a point id to a measured
     (scene id, line, column): that measurement is kept and transferred to the other views
     (measurement support for control); without one the reference position is predicted."""
@@ -447,7 +463,7 @@ def known_candidates(views: Sequence[View], dem: Dem, ids, ecef, reach_m: float,
             if g.converged[0]:
                 rs[k], rl[k], rc[k] = s, ref[pid][1], ref[pid][2]
                 pts[k] = g.ecef[0]
-    vis = visibility(views, pts, reach_m)
+    vis = visibility(views, pts, reach_m, min_incidence_deg)
     vis[np.arange(n), np.maximum(rs, 0)] |= rs >= 0
     return Candidates(tuple(ids), pts, vis, rs, rl, rc)
 
@@ -464,8 +480,8 @@ def merge_candidates(a: Candidates, b: Candidates) -> Candidates:
                       np.concatenate([a.ref_column, b.ref_column]))
 
 
-def ground_pixel_m(view: View, ecef: np.ndarray) -> np.ndarray:
-    """Ground-range pixel size (m) of ``view`` at ``ecef`` (range pixel over sin(incidence))."""
+def _incidence(view: View, ecef: np.ndarray):
+    """(sin of the incidence angle on the ellipsoid, range, azimuth time) at ``ecef``."""
     pr = view.model.ground_to_image(ecef)
     t, _, rng = view.model.image_times(pr.line, pr.column)
     s = view.model.state(t)[:, 0:3]
@@ -474,10 +490,14 @@ def ground_pixel_m(view: View, ecef: np.ndarray) -> np.ndarray:
                    np.sin(g[:, 0])], -1)
     los = s - ecef
     cos_i = np.einsum("ij,ij->i", los, up) / np.linalg.norm(los, axis=1)
-    sin_i = np.sqrt(np.clip(1 - cos_i ** 2, 1e-4, 1))
-    im = view.model.scene.image
-    drange = np.abs(1.0 / im.dcolumn_drange(rng, t))
-    return drange / sin_i
+    return np.sqrt(np.clip(1 - cos_i ** 2, 1e-6, 1)), rng, t
+
+
+def ground_pixel_m(view: View, ecef: np.ndarray) -> np.ndarray:
+    """Ground-range pixel size (m) of ``view`` at ``ecef`` (range pixel over sin(incidence))."""
+    sin_i, rng, t = _incidence(view, ecef)
+    drange = np.abs(1.0 / view.model.scene.image.dcolumn_drange(rng, t))
+    return drange / np.maximum(sin_i, 1e-3)
 
 
 @dataclass
@@ -495,9 +515,12 @@ class BlockMatch:
     attempts: list = field(default_factory=list)   # dicts: point, ref, view, status, ncc, ...
     pair_sigma: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
+    overlap_area_m2: dict = field(default_factory=dict)  # (i, j) -> m^2 (from match_scenes)
 
     def overlap_summary(self) -> list:
-        """Per pair of views that share candidates: candidates, accepted, rejected."""
+        """Per pair of views that share candidates (or area): candidates, area (m^2, where
+        both see the ground with room for a template), pair measurements accepted and
+        rejected, tie points (points measured in both)."""
         vis = self.candidates.visible
         out = []
         acc = {}
@@ -508,12 +531,13 @@ class BlockMatch:
         for i in range(vis.shape[1]):
             for j in range(i + 1, vis.shape[1]):
                 n = int((vis[:, i] & vis[:, j]).sum())
-                if n == 0:
+                if n == 0 and (i, j) not in self.overlap_area_m2:
                     continue
                 d = acc.get((i, j), {"accepted": 0, "rejected": 0})
                 # a pair's tie points: points measured (accepted) in both views
                 both = self._measured_in_both(i, j)
                 out.append({"scenes": [self.view_ids[i], self.view_ids[j]], "candidates": n,
+                            "area_m2": self.overlap_area_m2.get((i, j)),
                             "matched": d["accepted"], "rejected": d["rejected"],
                             "tie_points": both})
         return out
@@ -687,18 +711,24 @@ def match_scenes(views: Sequence[View], dem: Dem, o: MatchOptions = MatchOptions
         return Candidates(tuple(np.array(c.ids, dtype=object)[keep]), c.ecef[keep],
                           c.visible[keep], c.ref_scene[keep], c.ref_line[keep],
                           c.ref_column[keep])
-    cand = restrict(grid_candidates(views, dem, o.spacing_m, reach))
+    cand = restrict(grid_candidates(views, dem, o.spacing_m, reach,
+                                    min_incidence_deg=o.min_incidence_deg))
     if extra is not None:
         cand = merge_candidates(cand, extra)
     nv = len(views)
     rows, attempts = _measure(views, dem, cand, o, progress)
     counts = _pair_counts(rows, nv)
+    # overlap areas (where both views see the ground with room for a template) from a grid
+    # three times denser, which also supplies the extra candidates
+    fine = restrict(grid_candidates(views, dem, o.spacing_m / 3, reach, prefix="D",
+                                    min_incidence_deg=o.min_incidence_deg))
+    fv = fine.visible.astype(int)
+    area = (fv.T @ fv) * (o.spacing_m / 3) ** 2
     vis = cand.visible.astype(int)
     shared = vis.T @ vis
     short = [(i, j) for i in range(nv) for j in range(i + 1, nv)
-             if shared[i, j] > 0 and counts[i, j] < min_per_overlap]
+             if (shared[i, j] > 0 or area[i, j] > 0) and counts[i, j] < min_per_overlap]
     if short:
-        fine = restrict(grid_candidates(views, dem, o.spacing_m / 3, reach, prefix="D"))
         have = {tuple(np.round(x, 1)) for x in cand.ecef}
         pick = set()
         for i, j in short:
@@ -723,4 +753,7 @@ def match_scenes(views: Sequence[View], dem: Dem, o: MatchOptions = MatchOptions
             rows += rows2
             attempts += att2
             cand = merge_candidates(cand, dense)
-    return _finish(views, cand, rows, attempts, o)
+    res = _finish(views, cand, rows, attempts, o)
+    res.overlap_area_m2 = {(i, j): float(area[i, j]) for i in range(nv) for j in range(i + 1, nv)
+                           if area[i, j] > 0}
+    return res

@@ -399,10 +399,9 @@ def truth_model(block: Block, k: int) -> SensorModel:
         t_ref_s=0.5 * (sc.image.first_line_time_s + sc.image.last_line_time_s)))
 
 
-def image_window(block: Block, k: int, area_m: float, margin_px: int = 64):
+def image_window(block: Block, k: int, area_m: float, margin_px: int = 400):
     """(line0, line1, column0, column1) of scene ``k`` that images the ``area_m`` square at the
     block centre (plus ``margin_px``), or None when the scene does not see it."""
-    from .projection import image_to_ground  # noqa: F401  (documentation of the inverse)
     half = area_m / 2
     s = np.linspace(-half, half, 9)
     e, n = [a.ravel() for a in np.meshgrid(s, s)]
