@@ -182,8 +182,9 @@ class _Solver:
         return base.with_correction(corr)
 
     # -- one linearisation ----------------------------------------------------------------
-    def linearise(self, x, pts, active, weights):
-        """Whitened residuals and Jacobian blocks of the active measurements."""
+    def linearise(self, x, pts, active, weights, partials=True):
+        """Residuals and Jacobian blocks of the active measurements (``partials="point"``:
+        the point blocks only, the orientation blocks left zero; False: residuals only)."""
         p, lay = self.p, self.lay
         m = p.meas_point.size
         vx = np.full(m, np.nan)
@@ -197,12 +198,14 @@ class _Solver:
             if idx.size == 0:
                 continue
             r = self.model(x, s).residuals(pts[p.meas_point[idx]], p.meas_line[idx],
-                                           p.meas_column[idx], partials=True)
+                                           p.meas_column[idx], partials=partials)
             vx[idx], vy[idx] = r.v_x, r.v_y
-            jo[idx, :, :lay.nc] = r.d_orient
-            if lay.self_cal:
-                jo[idx, :, lay.nc:] = r.d_cal
-            jp[idx] = r.d_point
+            if r.d_orient is not None:
+                jo[idx, :, :lay.nc] = r.d_orient
+                if lay.self_cal:
+                    jo[idx, :, lay.nc:] = r.d_cal
+            if r.d_point is not None:
+                jp[idx] = r.d_point
             cols[idx] = lay.columns(s)
         return vx, vy, jo, jp, cols
 
@@ -329,7 +332,7 @@ def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, heigh
     solver = _Solver(problem, opts)
     active = unknown[problem.meas_point] & np.isfinite(pts[problem.meas_point, 0])
     for _ in range(iterations):
-        vx, vy, _, jp, _ = solver.linearise(x, pts, active, np.ones(active.size))
+        vx, vy, _, jp, _ = solver.linearise(x, pts, active, np.ones(active.size), "point")
         a = np.flatnonzero(active)
         w = 1.0 / problem.meas_sigma[a]
         r = np.stack([vx[a], vy[a]], 1) * w[:, None]
@@ -377,6 +380,7 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
 
     def gauss_newton(huber: bool) -> bool:
         x, pts, weights = state["x"], state["pts"], state["weights"]
+        state["factors_at_solution"] = False
         lam = 0.0
         lin = solver.linearise(x, pts, active, weights)
         cost = solver.cost(lin[0], lin[1], x, pts, active, weights)
@@ -392,12 +396,16 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
                     state["reason"] = "the cost does not decrease (diverging)"
                     return False
                 continue
+            undamped = lam == 0.0
             lam = lam / 10.0 if lam > 1e-6 else 0.0
-            small = (np.all(np.abs(dx) <= 1e-5 * lay.prior_sd)
-                     and np.max(np.abs(dp[used]), initial=0.0) < 1e-4)
-            small = small or abs(cost - cost_new) <= 1e-8 * cost
+            tiny = (np.all(np.abs(dx) <= 1e-5 * lay.prior_sd)
+                    and np.max(np.abs(dp[used]), initial=0.0) < 1e-4)
+            small = tiny or abs(cost - cost_new) <= 1e-8 * cost
             x, pts, lin, cost = x_new, pts_new, lin_new, cost_new
-            state.update(x=x, pts=pts, lin=lin, factors=factors)
+            # the factors of an undamped, unweighted step this small are those at the
+            # solution to within the step: the precisions can reuse them
+            state.update(x=x, pts=pts, lin=lin, factors=factors,
+                         factors_at_solution=undamped and tiny and not huber)
             if progress is not None:
                 progress(state["it"], cost)
             if huber:
@@ -452,7 +460,7 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
             break
         probe = np.zeros(n_meas, dtype=bool)
         probe[cand] = True
-        lin_r = solver.linearise(state["x"], state["pts"], probe, np.ones(n_meas))
+        lin_r = solver.linearise(state["x"], state["pts"], probe, np.ones(n_meas), False)
         vx, vy = state["lin"][0], state["lin"][1]
         comp = np.concatenate([vx[active], vy[active]]) / np.tile(p.meas_sigma[active], 2)
         s0r = max(1.4826 * np.median(np.abs(comp)), 0.5)
@@ -473,7 +481,9 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
     if off.size:
         vx_all[off], vy_all[off], _ = _residuals_at(solver, x, off, pts[p.meas_point[off]])
     # the precision comes from the undamped normal equations at the solution
-    factors = solver.solve_step(x, pts, active, np.ones(n_meas), used, 0.0, lin)[3]
+    factors = state["factors"] if state.get("factors_at_solution") else None
+    if factors is None:
+        factors = solver.solve_step(x, pts, active, np.ones(n_meas), used, 0.0, lin)[3]
     # statistics and precisions
     vx, vy = lin[0], lin[1]
     n_obs_img = 2 * int(active.sum())
@@ -573,7 +583,7 @@ def _residuals_at(solver, x, ks, xyz):
     for s in np.unique(scenes):
         sel = np.flatnonzero(scenes == s)
         r = solver.model(x, s).residuals(xyz[sel], p.meas_line[ks[sel]], p.meas_column[ks[sel]],
-                                         partials=True)
+                                         partials="point")
         vx[sel], vy[sel], jp[sel] = r.v_x, r.v_y, r.d_point
     return vx, vy, jp
 
@@ -597,7 +607,7 @@ def _one_line(p: BlockProblem, used) -> np.ndarray:
 
 def _weak_points(solver, x, pts, active, used, limit=1e-8):
     p = solver.p
-    _, _, _, jp, _ = solver.linearise(x, pts, active, np.ones(active.size))
+    _, _, _, jp, _ = solver.linearise(x, pts, active, np.ones(active.size), "point")
     a = np.flatnonzero(active)
     j = jp[a] / p.meas_sigma[a, None, None]
     v = np.zeros((len(pts), 3, 3))

@@ -795,9 +795,13 @@ def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, n
                     d[i, j] = c[k, i, 0] * vi[0, j] + c[k, i, 1] * vi[1, j] + c[k, i, 2] * vi[2, j]
             for i in range(m):
                 rhs[cols[k, i]] -= d[i, 0] * g[0] + d[i, 1] * g[1] + d[i, 2] * g[2]
-            for q2 in range(a0, a1):
+            # W V^-1 W^T is symmetric: each pair of the point's measurements once, its
+            # value entered at (k, k2) and, transposed, at (k2, k)
+            for q2 in range(q, a1):
                 k2 = order[q2]
                 slot = table[cols[k, 0] // nc, cols[k2, 0] // nc]
+                slot_t = table[cols[k2, 0] // nc, cols[k, 0] // nc]
+                mirror = q2 != q
                 for i in range(m):
                     ci = cols[k, i]
                     for j in range(m):
@@ -807,4 +811,9 @@ def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, n
                             strip[ci, cols[k2, j] - n_orient] += val
                         elif i < nc:
                             blocks[slot, i, j] += val
+                        if mirror:
+                            if i >= nc:
+                                strip[cols[k2, j], ci - n_orient] += val
+                            elif j < nc:
+                                blocks[slot_t, j, i] += val
     return blocks, strip, rhs, vinv, gp, c

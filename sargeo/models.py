@@ -263,7 +263,8 @@ class SensorModel:
 
     def residuals(self, ecef, line, column, partials: bool = False) -> Residuals:
         """SPEC 5 residuals (v_x, v_y) in pixels of N measurements of N ECEF points, and with
-        ``partials`` their analytic derivatives (the block adjuster's Jacobian blocks)."""
+        ``partials`` their analytic derivatives (the block adjuster's Jacobian blocks; only
+        the point block with ``partials="point"``)."""
         ecef = np.atleast_2d(np.asarray(ecef, dtype=float))
         grid = self.scene.image
         az = grid.azimuth_pixel_m
@@ -281,6 +282,8 @@ class SensorModel:
         d_point = np.empty((n, 2, 3))
         d_point[:, 0] = e / az
         d_point[:, 1] = dcdr[:, None] * u_los
+        if partials == "point":
+            return Residuals(v_x, v_y, d_point)
         # Eq. 16 position terms: dS = E (a0 + a1 tau) + N (...) + U (...)
         tau = t - self.correction.t_ref_s
         d_orient = np.zeros((n, 2, 10 if self.kind.attitude_params else 9))
