@@ -311,13 +311,12 @@ class SensorModel:
             dvx_dv = (proj / speed + (r_meas[:, None] * k * fd / speed ** 2) * e) / az
             d_orient[:, 0, 6:9] = dvx_dv @ self.enu.T
         # self-calibration: dx0 moves the time, dy0 the measured range (and, bistatic, the time)
+        # one-sided difference over a tenth of a line: the second time derivatives are some
+        # 1e-6 of the first per line interval, so this is exact to about 1e-7 relative
         h = 0.1 * grid.line_interval_s
-        spm = self.state(np.concatenate([t + h, t - h]))
-        sp, sm = spm[:n], spm[n:]
-        vxp, dp = self._vx_at(sp, ecef, r_meas)
-        vxm, dm = self._vx_at(sm, ecef, r_meas)
-        dvx_dt = (vxp - vxm) / (2 * h)
-        dvy_dt = dcdr * (np.linalg.norm(dp, axis=1) - np.linalg.norm(dm, axis=1)) / (2 * h)
+        vxp, dp = self._vx_at(self.state(t + h), ecef, r_meas)
+        dvx_dt = (vxp - v_x) / h
+        dvy_dt = dcdr * (np.linalg.norm(dp, axis=1) - rng) / h
         dt_dline = grid.line_interval_s
         c_light = 299792458.0
         dr_meas_dcol = 1.0 / grid.dcolumn_drange(r_meas, t_line)
