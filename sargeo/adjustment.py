@@ -24,6 +24,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
+from . import kernels
 from .errors import InputError, SolverError
 from .geodesy import enu_basis, geodetic
 from .models import SensorModel, model_kind
@@ -157,6 +158,79 @@ def _ground_weight(known_ecef, sigma_enu):
     return np.einsum("nki,nk,nkj->nij", r, w, r)
 
 
+class _Batch:
+    """All scenes' tables concatenated for :func:`sargeo.kernels.residuals_many`: one
+    compiled pass over every measurement of the block instead of one model call per scene.
+    Only for slant-range scenes without bursts (the other products go scene by scene)."""
+
+    @classmethod
+    def of(cls, solver, x) -> Optional["_Batch"]:
+        scenes = solver.p.scenes
+        if any(sc.image.bursts is not None or sc.image.ground_range is not None
+               for sc in scenes):
+            return None
+        models = [solver.model(x, s) for s in range(len(scenes))]
+        if len({mo._tr[5].shape[1:] for mo in models}) != 1:
+            return None
+        return cls(models)
+
+    def __init__(self, models):
+        def cat(arrays):
+            off = np.concatenate([[0], np.cumsum([a.shape[0] for a in arrays])]).astype(np.int64)
+            return np.ascontiguousarray(np.concatenate(arrays)), off
+        self.tt, self.tt_off = cat([mo._tr[0] for mo in models])
+        self.inv_dt = np.array([mo._tr[1] for mo in models], float)
+        self.tmid, self.iv_off = cat([mo._tr[2] for mo in models])
+        self.invh, _ = cat([mo._tr[3] for mo in models])
+        self.base, _ = cat([mo._tr[4] for mo in models])
+        self.coef, _ = cat([mo._tr[5] for mo in models])
+        self.att_t, self.att_off = cat([mo._att[0] for mo in models])
+        self.att_p, _ = cat([mo._att[1] for mo in models])
+        self.att_y, _ = cat([mo._att[2] for mo in models])
+        nd = max(mo._dop.size for mo in models)
+        self.dop = np.zeros((len(models), nd))
+        for s, mo in enumerate(models):
+            self.dop[s, :mo._dop.size] = mo._dop
+        self.grid = np.zeros((len(models), kernels.NG))
+        for s, mo in enumerate(models):
+            im = mo.scene.image
+            g = self.grid[s]
+            g[kernels.G_T0], g[kernels.G_DT] = im.first_line_time_s, im.line_interval_s
+            g[kernels.G_NEAR], g[kernels.G_DR] = im.near_range_m, im.range_pixel_m
+            g[kernels.G_AZ] = im.azimuth_pixel_m
+            g[kernels.G_BIST] = (np.nan if im.bistatic_reference_range_m is None
+                                 else im.bistatic_reference_range_m)
+            g[kernels.G_H] = 0.1 * im.line_interval_s
+
+    def residuals(self, solver, x, pts, active, partials, vx, vy, jp, jo):
+        p = solver.p
+        n_s = len(p.scenes)
+        models = [solver.model(x, s) for s in range(n_s)]
+        prm = np.ascontiguousarray(np.stack([mo._prm for mo in models]))
+        enu = np.ascontiguousarray(np.stack([mo.enu for mo in models]))
+        grid = self.grid.copy()
+        grid[:, kernels.G_DX0] = [mo.correction.dx0_px for mo in models]
+        grid[:, kernels.G_DY0] = [mo.correction.dy0_px for mo in models]
+        a = np.flatnonzero(active)
+        mode = 0 if partials is False else (1 if partials == "point" else 2)
+        k = a.size
+        bvx, bvy = np.empty(k), np.empty(k)
+        bjp = np.zeros((k, 2, 3))
+        bjo = np.zeros((k, 2, jo.shape[2]))
+        kernels.residuals_many(
+            np.ascontiguousarray(p.meas_scene[a], dtype=np.int64),
+            np.ascontiguousarray(pts[p.meas_point[a]]), np.ascontiguousarray(p.meas_line[a]),
+            np.ascontiguousarray(p.meas_column[a]), self.tt, self.tt_off, self.inv_dt,
+            self.tmid, self.invh, self.base, self.coef, self.iv_off, prm, self.att_t,
+            self.att_p, self.att_y, self.att_off, self.dop, grid, enu, solver.lay.nc, mode,
+            bvx, bvy, bjp, bjo)
+        vx[a], vy[a] = bvx, bvy
+        if mode:
+            jp[a] = bjp
+        if mode == 2:
+            jo[a] = bjo
+
+
 class _Solver:
     def __init__(self, problem: BlockProblem, opts: AdjustmentOptions):
         self.p = problem
@@ -167,6 +241,11 @@ class _Solver:
         self.by_scene = [np.flatnonzero(problem.meas_scene == s)
                          for s in range(len(problem.scenes))]
         self._models = {}
+        self._batch = None
+        ncol = self.lay.nc + (2 if self.lay.self_cal else 0)
+        self._cols = np.zeros((problem.meas_point.size, ncol), dtype=np.int64)
+        for s, idx in enumerate(self.by_scene):
+            self._cols[idx] = self.lay.columns(s)
         ctrl = problem.control
         self.ctrl_idx = np.flatnonzero(ctrl)
         self.wg = (_ground_weight(problem.known_ecef[ctrl], problem.known_sigma_enu[ctrl])
@@ -192,6 +271,12 @@ class _Solver:
         ncol = lay.nc + (2 if lay.self_cal else 0)
         jo = np.zeros((m, 2, ncol))
         jp = np.zeros((m, 2, 3))
+        if self._batch is None:
+            self._batch = _Batch.of(self, x) or False
+        if self._batch:
+            cols = self._cols
+            self._batch.residuals(self, x, pts, active, partials, vx, vy, jp, jo)
+            return vx, vy, jo, jp, cols
         cols = np.zeros((m, ncol), dtype=np.int64)
         for s, idx in enumerate(self.by_scene):
             idx = idx[active[idx]]

@@ -164,3 +164,25 @@ def test_sparse_reduced_system_matches_dense(block, monkeypatch):
     ok = dense.used_points
     assert np.abs(dense.points_ecef[ok] - sparse.points_ecef[ok]).max() < 1e-5
     assert abs(dense.sigma0 - sparse.sigma0) < 1e-6
+
+
+@pytest.mark.parametrize("model, selfcal", [("rcd", True), ("rd", True), ("leberl", False)])
+def test_batched_linearisation_equals_the_scene_by_scene_models(model, selfcal):
+    """The compiled all-scenes residual pass gives the residuals and Jacobian blocks of
+    SensorModel.residuals, scene by scene, to rounding (orientation and calibration away
+    from zero)."""
+    from sargeo.adjustment import AdjustmentOptions, _Solver, initial_points
+    b = simulate.simulate_block(simulate.preset("small"), 1)
+    prob = simulate.problem_with_ties(b, "5")
+    o = AdjustmentOptions(model=model, self_calibration=selfcal)
+    batched, by_scene = _Solver(prob, o), _Solver(prob, o)
+    by_scene._batch = False
+    x = np.random.default_rng(0).normal(0, 0.1, batched.lay.n) * batched.lay.prior_sd
+    pts = initial_points(prob, o)
+    act = np.isfinite(pts[prob.meas_point, 0])
+    for part in (True, "point", False):
+        got = batched.linearise(x, pts, act, None, part)
+        ref = by_scene.linearise(x, pts, act, None, part)
+        assert batched._batch and not by_scene._batch
+        for g, r in zip(got, ref):
+            np.testing.assert_allclose(g, r, rtol=1e-10, atol=1e-12 * np.nanmax(np.abs(r)))
