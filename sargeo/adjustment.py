@@ -487,10 +487,10 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
                     and np.max(np.abs(dp[used]), initial=0.0) < 1e-4)
             small = tiny or abs(cost - cost_new) <= 1e-8 * cost
             x, pts, lin, cost = x_new, pts_new, lin_new, cost_new
-            # the factors of an undamped, unweighted step this small are those at the
-            # solution to within the step: the precisions can reuse them
+            # the factors of an undamped, unweighted step that ends the iteration are those
+            # at the solution to within that step: the precisions can reuse them
             state.update(x=x, pts=pts, lin=lin, factors=factors,
-                         factors_at_solution=undamped and tiny and not huber)
+                         factors_at_solution=undamped and small and not huber)
             if progress is not None:
                 progress(state["it"], cost)
             if huber:
