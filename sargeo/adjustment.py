@@ -332,13 +332,9 @@ class _Solver:
             smat = smat + sp.diags(lam * smat.diagonal())
         factors = None
         if lay.n > DENSE_LIMIT:
-            # large blocks: sparse LU (no precisions are derived in this mode)
-            from scipy.sparse.linalg import splu
-            try:
-                dx = -splu(smat.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(rhs)
-            except RuntimeError:
-                raise SolverError("the reduced normal equations are singular (the block is "
-                                  "not determined: add control or POS priors)") from None
+            # large blocks: banded Cholesky after a bandwidth-reducing ordering of the groups
+            # (no precisions are derived in this mode)
+            dx = -_solve_large(smat, rhs, lay.n_orient, lay.nc)
         else:
             try:
                 cf = scipy.linalg.cho_factor(smat.toarray(), lower=False, check_finite=False)
@@ -386,6 +382,63 @@ class _Solver:
 
 #: above this many orientation unknowns the reduced system is kept sparse
 DENSE_LIMIT = 4000
+#: largest banded factor (bytes) before falling back to sparse LU
+BAND_BYTES = 1 << 30
+
+
+def _solve_large(smat, rhs, n_orient: int, nc: int) -> np.ndarray:
+    """Solve the reduced normal equations of a large block. The orientation part couples only
+    groups that share points, so after reverse Cuthill-McKee on the group graph it is banded
+    (strips of scenes: about two strips wide) and LAPACK's banded Cholesky factors it in
+    O(n b^2); the few calibration unknowns border the band and are eliminated by their own
+    small Schur complement. Sparse LU where the band would be too wide."""
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+    smat = sp.csr_matrix(smat)
+    n = smat.shape[0]
+    a = smat[:n_orient, :n_orient].tocoo()
+    n_g = n_orient // nc
+    adj = sp.csr_matrix((np.ones(a.nnz), (a.row // nc, a.col // nc)), shape=(n_g, n_g))
+    order_g = reverse_cuthill_mckee(adj, symmetric_mode=True)
+    perm = (order_g[:, None] * nc + np.arange(nc)[None, :]).ravel()
+    inv = np.empty(n_orient, dtype=np.int64)
+    inv[perm] = np.arange(n_orient)
+    i, j = inv[a.row], inv[a.col]
+    band = int(np.max(j - i)) if a.nnz else 0
+    if (band + 1) * n_orient * 8 > BAND_BYTES:
+        from scipy.sparse.linalg import splu
+        try:
+            return splu(smat.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(rhs)
+        except RuntimeError:
+            raise SolverError("the reduced normal equations are singular (the block is not "
+                              "determined: add control or POS priors)") from None
+    up = i <= j
+    ab = np.zeros((band + 1, n_orient))
+    np.add.at(ab, (band + i[up] - j[up], j[up]), a.data[up])
+    try:
+        cb = scipy.linalg.cholesky_banded(ab, lower=False, check_finite=False)
+    except np.linalg.LinAlgError:
+        raise SolverError("the reduced normal equations are not positive definite (the "
+                          "block is not determined: add control or POS priors)") from None
+
+    def solve_a(b):
+        return scipy.linalg.cho_solve_banded((cb, False), b, check_finite=False)
+    r1 = rhs[:n_orient][perm]
+    x = np.empty(n)
+    if n == n_orient:
+        x[perm] = solve_a(r1)
+        return x
+    bmat = smat[:n_orient, n_orient:].toarray()[perm]
+    cmat = smat[n_orient:, n_orient:].toarray()
+    z = solve_a(np.column_stack([bmat, r1]))
+    schur = cmat - bmat.T @ z[:, :-1]
+    try:
+        y = scipy.linalg.solve(schur, rhs[n_orient:] - bmat.T @ z[:, -1], assume_a="pos")
+    except (np.linalg.LinAlgError, ValueError):
+        raise SolverError("the reduced normal equations are not positive definite (the "
+                          "block is not determined: add control or POS priors)") from None
+    x[perm] = z[:, -1] - z[:, :-1] @ y
+    x[n_orient:] = y
+    return x
 
 
 def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, height=None,

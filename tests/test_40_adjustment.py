@@ -152,18 +152,21 @@ def test_adjustment_beats_pos_and_more_gcps_help(block):
     assert check["9"] < check["1"] < pos_plane
 
 
-def test_sparse_reduced_system_matches_dense(block, monkeypatch):
-    """Large blocks keep the reduced system sparse (SuperLU); on a small block both paths give
-    the same solution."""
+@pytest.mark.parametrize("band_bytes", [1 << 30, 0], ids=["banded", "sparse-lu"])
+def test_large_block_solvers_match_dense(block, monkeypatch, band_bytes):
+    """Large blocks solve the reduced system by banded Cholesky after reverse Cuthill-McKee
+    (or, when the band is too wide, sparse LU); on a small block every path gives the dense
+    solution."""
     opts = adjustment.AdjustmentOptions(self_calibration=True, priors=POS, robust=False,
                                         point_precision=False)
     dense = adjustment.adjust(problem_of(block, "5"), opts)
     monkeypatch.setattr(adjustment, "DENSE_LIMIT", 0)
-    sparse = adjustment.adjust(problem_of(block, "5"), opts)
-    assert dense.converged and sparse.converged
+    monkeypatch.setattr(adjustment, "BAND_BYTES", band_bytes)
+    large = adjustment.adjust(problem_of(block, "5"), opts)
+    assert dense.converged and large.converged
     ok = dense.used_points
-    assert np.abs(dense.points_ecef[ok] - sparse.points_ecef[ok]).max() < 1e-5
-    assert abs(dense.sigma0 - sparse.sigma0) < 1e-6
+    assert np.abs(dense.points_ecef[ok] - large.points_ecef[ok]).max() < 1e-5
+    assert abs(dense.sigma0 - large.sigma0) < 1e-6
 
 
 @pytest.mark.parametrize("model, selfcal", [("rcd", True), ("rd", True), ("leberl", False)])
