@@ -50,10 +50,12 @@ def main():
         t1 = time.perf_counter()
         res = adjustment.adjust(prob, opts)
         dt = time.perf_counter() - t1
+        sec = res.statistics["seconds"]
         print(f"{len(b.scenes)} scenes, {n_p} points, {b.meas_point.size} measurements "
-              f"(simulated in {t_sim:.1f} s); robust={robust}: {dt:.2f} s for "
-              f"{res.iterations} Gauss-Newton iterations ({dt / max(res.iterations, 1):.2f} s "
-              f"each), sigma0 {res.sigma0:.3f}, converged {res.converged}")
+              f"(simulated in {t_sim:.1f} s); robust={robust}: {dt:.2f} s in all = "
+              f"intersection {sec['intersection']:.2f} + solve {sec['solve']:.2f} "
+              f"({res.iterations} Gauss-Newton iterations) + statistics and precisions "
+              f"{sec['precision']:.2f}; sigma0 {res.sigma0:.3f}, converged {res.converged}")
     print(f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
 
 

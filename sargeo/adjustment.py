@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -172,7 +173,7 @@ class _Batch:
         models = [solver.model(x, s) for s in range(len(scenes))]
         if len({mo._tr[5].shape[1:] for mo in models}) != 1:
             return None
-        return cls(models)
+        return cls(models).bind(solver.p)
 
     def __init__(self, models):
         def cat(arrays):
@@ -202,6 +203,14 @@ class _Batch:
                                  else im.bistatic_reference_range_m)
             g[kernels.G_H] = 0.1 * im.line_interval_s
 
+    def bind(self, p):
+        """Keep the problem's measurement arrays in the kernel's layout."""
+        self.scene = np.ascontiguousarray(p.meas_scene, dtype=np.int64)
+        self.point = np.ascontiguousarray(p.meas_point, dtype=np.int64)
+        self.line = np.ascontiguousarray(p.meas_line, dtype=float)
+        self.column = np.ascontiguousarray(p.meas_column, dtype=float)
+        return self
+
     def residuals(self, solver, x, pts, active, partials, vx, vy, jp, jo):
         p = solver.p
         n_s = len(p.scenes)
@@ -211,24 +220,13 @@ class _Batch:
         grid = self.grid.copy()
         grid[:, kernels.G_DX0] = [mo.correction.dx0_px for mo in models]
         grid[:, kernels.G_DY0] = [mo.correction.dy0_px for mo in models]
-        a = np.flatnonzero(active)
+        rows = np.flatnonzero(active)
         mode = 0 if partials is False else (1 if partials == "point" else 2)
-        k = a.size
-        bvx, bvy = np.empty(k), np.empty(k)
-        bjp = np.zeros((k, 2, 3))
-        bjo = np.zeros((k, 2, jo.shape[2]))
         kernels.residuals_many(
-            np.ascontiguousarray(p.meas_scene[a], dtype=np.int64),
-            np.ascontiguousarray(pts[p.meas_point[a]]), np.ascontiguousarray(p.meas_line[a]),
-            np.ascontiguousarray(p.meas_column[a]), self.tt, self.tt_off, self.inv_dt,
-            self.tmid, self.invh, self.base, self.coef, self.iv_off, prm, self.att_t,
-            self.att_p, self.att_y, self.att_off, self.dop, grid, enu, solver.lay.nc, mode,
-            bvx, bvy, bjp, bjo)
-        vx[a], vy[a] = bvx, bvy
-        if mode:
-            jp[a] = bjp
-        if mode == 2:
-            jo[a] = bjo
+            rows, self.scene, self.point, np.ascontiguousarray(pts), self.line, self.column,
+            self.tt, self.tt_off, self.inv_dt, self.tmid, self.invh, self.base, self.coef,
+            self.iv_off, prm, self.att_t, self.att_p, self.att_y, self.att_off, self.dop, grid,
+            enu, solver.lay.nc, mode, vx, vy, jp, jo)
 
 
 class _Solver:
@@ -358,8 +356,10 @@ class _Solver:
         co = (inc.T @ inc).tocoo()
         table = np.full((n_groups, n_groups), -1, dtype=np.int64)
         table[co.row, co.col] = np.arange(co.nnz)
+        import numba
         blocks, strip, rhs, vinv, gp, c = kernels.schur_reduce_blocks(
-            joa, jpa, r, ca, order, starts, gv, gg, lay.n, nc, lay.n_orient, table, co.nnz)
+            joa, jpa, r, ca, order, starts, gv, gg, lay.n, nc, lay.n_orient, table, co.nnz,
+            numba.get_num_threads() if self.n_p > 2000 else 1)
         ii, jj = np.meshgrid(np.arange(nc), np.arange(nc), indexing="ij")
         rows = (co.row[:, None, None] * nc + ii[None]).ravel()
         cols = (co.col[:, None, None] * nc + jj[None]).ravel()
@@ -487,6 +487,15 @@ def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, heigh
 def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
            progress: Optional[Callable] = None) -> AdjustmentResult:
     """Adjust the block; ``progress(iteration, cost)`` is called after every iteration."""
+    # the compiled kernels use every core; BLAS threads spinning after each factorisation
+    # would take the cores from them (measured: 30 % slower), so BLAS runs on one thread
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _adjust(problem, opts, progress)
+
+
+def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
+            progress: Optional[Callable]) -> AdjustmentResult:
     p = problem
     n_meas = p.meas_point.size
     if n_meas == 0:
@@ -499,6 +508,7 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
     used = (counts >= 2) | (p.control & (counts >= 1))
     unknown = ~np.isfinite(p.known_ecef[:, 0])
     solver = _Solver(p, opts)
+    clock = [time.perf_counter()]
     pts = initial_points(p, opts)
     used &= np.isfinite(pts[:, 0]) | ~unknown
     active = used[p.meas_point].copy()
@@ -510,6 +520,7 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
                     "intersected; left out", int(weak.sum()))
         used &= ~weak
         active &= used[p.meas_point]
+    clock.append(time.perf_counter())
     state = {"x": np.zeros(lay.n), "pts": pts, "weights": np.ones(n_meas), "it": 0,
              "factors": None, "lin": None, "reason": ""}
     rejected = np.zeros(n_meas, dtype=bool)
@@ -618,6 +629,7 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
     off = np.flatnonzero(~active & np.isfinite(pts[p.meas_point, 0]))
     if off.size:
         vx_all[off], vy_all[off], _ = _residuals_at(solver, x, off, pts[p.meas_point[off]])
+    clock.append(time.perf_counter())
     # the precision comes from the undamped normal equations at the solution
     factors = state["factors"] if state.get("factors_at_solution") else None
     if factors is None:
@@ -648,7 +660,11 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
     orientation = _orientation(lay, x, sd_x, opts, sigma0)
     stats = {"observations": {"image": n_obs_img, "ground": n_ctrl, "pos": lay.n_orient,
                               "calibration": lay.n - lay.n_orient},
-             "unknowns": n_unk, "redundancy": redundancy}
+             "unknowns": n_unk, "redundancy": redundancy,
+             # wall time: initial intersection (and the weak-point check), the Gauss-Newton
+             # solution with the robust rounds, statistics and precisions
+             "seconds": {"intersection": clock[1] - clock[0], "solve": clock[2] - clock[1],
+                         "precision": time.perf_counter() - clock[2]}}
     return AdjustmentResult(orientation, pts_out, point_sd, vx_all, vy_all, rejected, used,
                             sigma0,
                             it_total, converged, reason, stats)

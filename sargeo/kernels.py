@@ -705,27 +705,38 @@ def schur_back(c, cols, order, starts, vinv, gp, dx):
     return dp
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, parallel=True)
 def point_covariance(c, cols, order, starts, vinv, sinv):
     """Point covariances V^-1 + V^-1 W_p^T S^-1 W_p V^-1 (n_p, 3, 3) from the measurement
-    blocks C_k = A_k^T B_k of :func:`schur_reduce_blocks` and the inverse reduced matrix."""
+    blocks C_k = A_k^T B_k of :func:`schur_reduce_blocks` and the inverse reduced matrix
+    (T = G S^-1 G^T with G the point's C blocks side by side, as G (S^-1 G^T))."""
     n_p = starts.size - 1
     m = cols.shape[1]
     out = np.zeros((n_p, 3, 3))
-    for p in range(n_p):
-        t = np.zeros((3, 3))
-        for q in range(starts[p], starts[p + 1]):
+    for p in nb.prange(n_p):
+        a0, a1 = starts[p], starts[p + 1]
+        nk = a1 - a0
+        h = np.zeros((nk * m, 3))
+        for q in range(a0, a1):
             k = order[q]
-            for q2 in range(starts[p], starts[p + 1]):
-                k2 = order[q2]
-                for i in range(m):
-                    ci = cols[k, i]
+            for i in range(m):
+                ci = cols[k, i]
+                row = (q - a0) * m + i
+                for q2 in range(a0, a1):
+                    k2 = order[q2]
                     for j in range(m):
                         sij = sinv[ci, cols[k2, j]]
-                        for a in range(3):
-                            cka = c[k, i, a] * sij
-                            for b in range(3):
-                                t[a, b] += cka * c[k2, j, b]
+                        h[row, 0] += sij * c[k2, j, 0]
+                        h[row, 1] += sij * c[k2, j, 1]
+                        h[row, 2] += sij * c[k2, j, 2]
+        t = np.zeros((3, 3))
+        for q in range(a0, a1):
+            k = order[q]
+            for i in range(m):
+                row = (q - a0) * m + i
+                for a in range(3):
+                    for b in range(3):
+                        t[a, b] += c[k, i, a] * h[row, b]
         vi = vinv[p]
         # V^-1 + V^-1 T V^-1
         for a in range(3):
@@ -738,9 +749,9 @@ def point_covariance(c, cols, order, starts, vinv, sinv):
     return out
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, parallel=True)
 def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, nc, n_orient,
-                        table, n_slots):
+                        table, n_slots, n_chunks=1):
     """Reduced normal equations of a block problem with the 3 x 3 point blocks eliminated.
 
     ``jo`` (k, 2, m) and ``jp`` (k, 2, 3) are the whitened Jacobian blocks of the k active
@@ -754,68 +765,83 @@ def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, n
     k_all, _, m = jo.shape
     n_p = starts.size - 1
     ncal = n - n_orient
-    blocks = np.zeros((n_slots, nc, nc))
-    strip = np.zeros((n, max(ncal, 1)))
-    rhs = np.zeros(n)
+    # points in ``n_chunks`` contiguous chunks, one per thread, each with its own
+    # accumulators (the reduced matrix is shared between points), summed at the end
+    blocks_c = np.zeros((n_chunks, n_slots, nc, nc))
+    strip_c = np.zeros((n_chunks, n, max(ncal, 1)))
+    rhs_c = np.zeros((n_chunks, n))
     vinv = np.zeros((n_p, 3, 3))
     gp = np.zeros((n_p, 3))
     c = np.empty((k_all, m, 3))
 
-    for p in range(n_p):
-        a0, a1 = starts[p], starts[p + 1]
-        if a1 == a0:
-            continue
-        v, g = _point_normal(jp, r, order, a0, a1, ground_v[p], ground_g[p])
-        for q in range(a0, a1):
-            k = order[q]
-            slot = table[cols[k, 0] // nc, cols[k, 0] // nc]
-            for i in range(m):
-                ci = cols[k, i]
-                rhs[ci] += jo[k, 0, i] * r[k, 0] + jo[k, 1, i] * r[k, 1]
-                for j in range(m):
-                    val = jo[k, 0, i] * jo[k, 0, j] + jo[k, 1, i] * jo[k, 1, j]
-                    # columns 0..nc-1 are the group's, the rest calibration; a
-                    # (calibration row, group column) entry is the transpose of a strip entry
-                    if j >= nc:
-                        strip[ci, cols[k, j] - n_orient] += val
-                    elif i < nc:
-                        blocks[slot, i, j] += val
-                for j in range(3):
-                    c[k, i, j] = jo[k, 0, i] * jp[k, 0, j] + jo[k, 1, i] * jp[k, 1, j]
-        ok, vi = _inv3(v)
-        if not ok:
-            continue
-        vinv[p] = vi
-        gp[p] = g
-        for q in range(a0, a1):
-            k = order[q]
-            d = np.zeros((m, 3))
-            for i in range(m):
-                for j in range(3):
-                    d[i, j] = c[k, i, 0] * vi[0, j] + c[k, i, 1] * vi[1, j] + c[k, i, 2] * vi[2, j]
-            for i in range(m):
-                rhs[cols[k, i]] -= d[i, 0] * g[0] + d[i, 1] * g[1] + d[i, 2] * g[2]
-            # W V^-1 W^T is symmetric: each pair of the point's measurements once, its
-            # value entered at (k, k2) and, transposed, at (k2, k)
-            for q2 in range(q, a1):
-                k2 = order[q2]
-                slot = table[cols[k, 0] // nc, cols[k2, 0] // nc]
-                slot_t = table[cols[k2, 0] // nc, cols[k, 0] // nc]
-                mirror = q2 != q
+    for ch in nb.prange(n_chunks):
+        blocks = blocks_c[ch]
+        strip = strip_c[ch]
+        rhs = rhs_c[ch]
+        d = np.zeros((m, 3))
+        for p in range(ch * n_p // n_chunks, (ch + 1) * n_p // n_chunks):
+            a0, a1 = starts[p], starts[p + 1]
+            if a1 == a0:
+                continue
+            v, g = _point_normal(jp, r, order, a0, a1, ground_v[p], ground_g[p])
+            for q in range(a0, a1):
+                k = order[q]
+                slot = table[cols[k, 0] // nc, cols[k, 0] // nc]
                 for i in range(m):
                     ci = cols[k, i]
+                    rhs[ci] += jo[k, 0, i] * r[k, 0] + jo[k, 1, i] * r[k, 1]
                     for j in range(m):
-                        val = -(d[i, 0] * c[k2, j, 0] + d[i, 1] * c[k2, j, 1]
-                                + d[i, 2] * c[k2, j, 2])
+                        val = jo[k, 0, i] * jo[k, 0, j] + jo[k, 1, i] * jo[k, 1, j]
+                        # columns 0..nc-1 are the group's, the rest calibration; a
+                        # (calibration row, group column) entry is the transpose of a strip
+                        # entry
                         if j >= nc:
-                            strip[ci, cols[k2, j] - n_orient] += val
+                            strip[ci, cols[k, j] - n_orient] += val
                         elif i < nc:
                             blocks[slot, i, j] += val
-                        if mirror:
-                            if i >= nc:
-                                strip[cols[k2, j], ci - n_orient] += val
-                            elif j < nc:
-                                blocks[slot_t, j, i] += val
+                    for j in range(3):
+                        c[k, i, j] = jo[k, 0, i] * jp[k, 0, j] + jo[k, 1, i] * jp[k, 1, j]
+            ok, vi = _inv3(v)
+            if not ok:
+                continue
+            vinv[p] = vi
+            gp[p] = g
+            for q in range(a0, a1):
+                k = order[q]
+                for i in range(m):
+                    for j in range(3):
+                        d[i, j] = (c[k, i, 0] * vi[0, j] + c[k, i, 1] * vi[1, j]
+                                   + c[k, i, 2] * vi[2, j])
+                for i in range(m):
+                    rhs[cols[k, i]] -= d[i, 0] * g[0] + d[i, 1] * g[1] + d[i, 2] * g[2]
+                # W V^-1 W^T is symmetric: each pair of the point's measurements once, its
+                # value entered at (k, k2) and, transposed, at (k2, k)
+                for q2 in range(q, a1):
+                    k2 = order[q2]
+                    slot = table[cols[k, 0] // nc, cols[k2, 0] // nc]
+                    slot_t = table[cols[k2, 0] // nc, cols[k, 0] // nc]
+                    mirror = q2 != q
+                    for i in range(m):
+                        ci = cols[k, i]
+                        for j in range(m):
+                            val = -(d[i, 0] * c[k2, j, 0] + d[i, 1] * c[k2, j, 1]
+                                    + d[i, 2] * c[k2, j, 2])
+                            if j >= nc:
+                                strip[ci, cols[k2, j] - n_orient] += val
+                            elif i < nc:
+                                blocks[slot, i, j] += val
+                            if mirror:
+                                if i >= nc:
+                                    strip[cols[k2, j], ci - n_orient] += val
+                                elif j < nc:
+                                    blocks[slot_t, j, i] += val
+    blocks = blocks_c[0]
+    strip = strip_c[0]
+    rhs = rhs_c[0]
+    for ch in range(1, n_chunks):
+        blocks += blocks_c[ch]
+        strip += strip_c[ch]
+        rhs += rhs_c[ch]
     return blocks, strip, rhs, vinv, gp, c
 
 
@@ -826,10 +852,12 @@ G_T0, G_DT, G_NEAR, G_DR, G_AZ, G_BIST, G_DX0, G_DY0, G_H = range(9)
 NG = 9
 
 
-def _residuals_many_impl(scene, pts, line, col, tt_all, tt_off, inv_dt, tmid_all, invh_all,
-                         base_all, coef_all, iv_off, prm_all, att_t, att_p, att_y, att_off,
-                         dop, grid, enu, n_orient, partials, vx, vy, jp, jo):
-    """SPEC 5 residuals of measurements in many slant-range scenes without bursts, and with
+def _residuals_many_impl(rows, scene, point, pts, line, col, tt_all, tt_off, inv_dt, tmid_all,
+                         invh_all, base_all, coef_all, iv_off, prm_all, att_t, att_p, att_y,
+                         att_off, dop, grid, enu, n_orient, partials, vx, vy, jp, jo):
+    """SPEC 5 residuals of measurements ``rows`` (of scene ``scene[k]``, point
+    ``pts[point[k]]``, at ``line[k]``, ``col[k]``) in many slant-range scenes without bursts,
+    written in place at those rows, and with
     ``partials`` (1: the point block ``jp``; 2: also the orientation block, columns
     0..n_orient-1 of ``jo``, and the calibration columns n_orient, n_orient+1 when ``jo`` has
     them) their Jacobian blocks, as :meth:`sargeo.models.SensorModel.residuals` computes them
@@ -837,11 +865,13 @@ def _residuals_many_impl(scene, pts, line, col, tt_all, tt_off, inv_dt, tmid_all
     ``tt_all[tt_off[s]:tt_off[s+1]]`` (times) and ``[iv_off[s]:iv_off[s+1]]`` (intervals) of
     the concatenated tables; ``prm_all[s]`` its parameters, ``dop[s]`` its Doppler
     coefficients (zero padded), ``grid[s]`` the G_* values, ``enu[s]`` its ENU frame."""
-    n = scene.size
+    n = rows.size
     c_light = 299792458.0
     nd = dop.shape[1]
-    for k in nb.prange(n):
+    for kk in nb.prange(n):
+        k = rows[kk]
         s = scene[k]
+        pk = point[k]
         tr = (tt_all[tt_off[s]:tt_off[s + 1]], inv_dt[s], tmid_all[iv_off[s]:iv_off[s + 1]],
               invh_all[iv_off[s]:iv_off[s + 1]], base_all[iv_off[s]:iv_off[s + 1]],
               coef_all[iv_off[s]:iv_off[s + 1]])
@@ -862,9 +892,9 @@ def _residuals_many_impl(scene, pts, line, col, tt_all, tt_off, inv_dt, tmid_all
             t = t_line + (r_meas - g[G_BIST]) / c_light
         buf = np.empty(NS)
         state_into(buf, tr, prm, at, ap, ay, t)
-        x0 = pts[k, 0] - buf[0]
-        x1 = pts[k, 1] - buf[1]
-        x2 = pts[k, 2] - buf[2]
+        x0 = pts[pk, 0] - buf[0]
+        x1 = pts[pk, 1] - buf[1]
+        x2 = pts[pk, 2] - buf[2]
         e0, e1, e2 = buf[6], buf[7], buf[8]
         speed = buf[12]
         lam = prm[P_LAMBDA]
@@ -923,9 +953,9 @@ def _residuals_many_impl(scene, pts, line, col, tt_all, tt_off, inv_dt, tmid_all
         # self-calibration, as in SensorModel.residuals: one-sided time difference
         h = g[G_H]
         state_into(buf, tr, prm, at, ap, ay, t + h)
-        y0 = pts[k, 0] - buf[0]
-        y1 = pts[k, 1] - buf[1]
-        y2 = pts[k, 2] - buf[2]
+        y0 = pts[pk, 0] - buf[0]
+        y1 = pts[pk, 1] - buf[1]
+        y2 = pts[pk, 2] - buf[2]
         vxp = ((buf[6] * y0 + buf[7] * y1 + buf[8] * y2)
                - r_meas * lam / (2.0 * buf[12]) * fd) / az
         dvx_dt = (vxp - v_x) / h
@@ -937,4 +967,4 @@ def _residuals_many_impl(scene, pts, line, col, tt_all, tt_off, inv_dt, tmid_all
         jo[k, 1, n_orient + 1] = 1.0 - dr * dvy_dt * bist
 
 
-residuals_many = _sized(lambda scene, *a: scene.size, 4000)(_residuals_many_impl)
+residuals_many = _sized(lambda rows, *a: rows.size, 4000)(_residuals_many_impl)
