@@ -453,19 +453,17 @@ def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, heigh
     if height is None:
         kh = geodetic(problem.known_ecef[~unknown])[:, 2] if (~unknown).any() else np.array([0.0])
         height = float(np.mean(kh))
-    first = {}
-    for k, pi in enumerate(problem.meas_point):
-        if unknown[pi] and pi not in first:
-            first[pi] = k
-    by_scene: dict = {}
-    for pi, k in first.items():
-        by_scene.setdefault(problem.meas_scene[k], []).append((pi, k))
-    for s, items in by_scene.items():
+    # each unknown point's first measurement: one ray to the height
+    pis, first = np.unique(problem.meas_point, return_index=True)
+    keep = unknown[pis]
+    pis, first = pis[keep], first[keep]
+    scene_of = problem.meas_scene[first]
+    for s in np.unique(scene_of):
+        sel = scene_of == s
         model = SensorModel(problem.scenes[s], lay.kind, lay.correction(x, s))
-        pis = np.array([i for i, _ in items])
-        ks = np.array([k for _, k in items])
+        ks = first[sel]
         g = image_to_ground(model, problem.meas_line[ks], problem.meas_column[ks], height=height)
-        pts[pis] = g.ecef
+        pts[pis[sel]] = g.ecef
     # refine unknown points with all their measurements, orientation fixed
     solver = _Solver(problem, opts)
     active = unknown[problem.meas_point] & np.isfinite(pts[problem.meas_point, 0])
@@ -475,10 +473,8 @@ def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, heigh
         w = 1.0 / problem.meas_sigma[a]
         r = np.stack([vx[a], vy[a]], 1) * w[:, None]
         j = jp[a] * w[:, None, None]
-        v = np.zeros((len(pts), 3, 3))
-        g = np.zeros((len(pts), 3))
-        np.add.at(v, problem.meas_point[a], np.einsum("kri,krj->kij", j, j))
-        np.add.at(g, problem.meas_point[a], np.einsum("kri,kr->ki", j, r))
+        v, g = kernels.point_normals(np.ascontiguousarray(j), np.ascontiguousarray(r),
+                                     np.ascontiguousarray(problem.meas_point[a]), len(pts))
         ok = unknown & (np.linalg.det(v) > 0) & np.isfinite(g).all(1)
         pts[ok] -= np.linalg.solve(v[ok], g[ok][..., None])[..., 0]
     return pts
@@ -632,7 +628,7 @@ def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
     clock.append(time.perf_counter())
     # the precision comes from the undamped normal equations at the solution
     factors = state["factors"] if state.get("factors_at_solution") else None
-    if factors is None:
+    if factors is None and lay.n <= DENSE_LIMIT:  # (large blocks: no precisions)
         factors = solver.solve_step(x, pts, active, np.ones(n_meas), used, 0.0, lin)[3]
     # statistics and precisions
     vx, vy = lin[0], lin[1]
@@ -710,17 +706,14 @@ def _leave_one_out(solver, x, pts, active, flagged, norm, iterations=5):
         if it == iterations:
             break
         j = jp * w[:, None, None]
-        v = np.zeros((len(vp_point), 3, 3))
-        g = np.zeros((len(vp_point), 3))
-        np.add.at(v, m_vp, np.einsum("kri,krj->kij", j, j))
-        np.add.at(g, m_vp, np.einsum("kri,kr->ki", j, r))
+        v, g = kernels.point_normals(np.ascontiguousarray(j), np.ascontiguousarray(r), m_vp,
+                                     len(vp_point))
         if ctrl.size:
             v[ctrl] += wg
             g[ctrl] += np.einsum("nij,nj->ni", wg, xyz[ctrl] - p.known_ecef[vp_point[ctrl]])
         ok = np.linalg.det(v) > 0
         xyz[ok] -= np.linalg.solve(v[ok], g[ok][..., None])[..., 0]
-    cost = np.zeros(len(vp_point))
-    np.add.at(cost, m_vp, np.sum(r ** 2, axis=1))
+    cost = np.bincount(m_vp, weights=np.sum(r ** 2, axis=1), minlength=len(vp_point))
     for pi in np.unique(vp_point):
         sel = np.flatnonzero(vp_point == pi)
         worst.append(int(vp_out[sel[np.argmin(cost[sel])]]))
@@ -764,8 +757,8 @@ def _weak_points(solver, x, pts, active, used, limit=1e-8):
     _, _, _, jp, _ = solver.linearise(x, pts, active, np.ones(active.size), "point")
     a = np.flatnonzero(active)
     j = jp[a] / p.meas_sigma[a, None, None]
-    v = np.zeros((len(pts), 3, 3))
-    np.add.at(v, p.meas_point[a], np.einsum("kri,krj->kij", j, j))
+    v, _ = kernels.point_normals(np.ascontiguousarray(j), np.zeros((0, 2)),
+                                 np.ascontiguousarray(p.meas_point[a]), len(pts))
     if solver.ctrl_idx.size:
         v[solver.ctrl_idx] += solver.wg
     ev = np.linalg.eigvalsh(v[used])

@@ -323,12 +323,28 @@ def azimuth_condition(p0, p1, p2, buf, wavelength, dop, rref):
 
 
 
+def _twins(fn):
+    """(parallel, serial) compilations of the prange kernel ``fn``. Each gets its own copy of
+    the function under its own name: numba's on-disk cache is keyed by the function's
+    qualified name, so two compilations of one function would load each other's code (the
+    parallel variant then runs serially)."""
+    import types
+
+    def copy(suffix):
+        g = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + suffix,
+                               fn.__defaults__, fn.__closure__)
+        g.__qualname__ = fn.__qualname__ + suffix
+        g.__doc__ = fn.__doc__
+        return g
+    return (nb.njit(cache=True, parallel=True, nogil=True)(copy("_parallel")),
+            nb.njit(cache=True, nogil=True)(copy("_serial")))
+
+
 def _sized(size_of, threshold: int = 20000):
     """Compile a prange kernel twice: parallel for batches above ``threshold`` items (by
     ``size_of`` of the arguments), serial below (thread start-up costs more than they do)."""
     def wrap(fn):
-        par = nb.njit(cache=True, parallel=True, nogil=True)(fn)
-        ser = nb.njit(cache=True, nogil=True)(fn)
+        par, ser = _twins(fn)
 
         def call(*args):
             return (par if size_of(*args) > threshold else ser)(*args)
@@ -458,8 +474,7 @@ def _states_impl(times, tr, prm, att_t, att_p, att_y):
     return out
 
 
-_states_parallel = nb.njit(cache=True, parallel=True, nogil=True)(_states_impl)
-_states_serial = nb.njit(cache=True, nogil=True)(_states_impl)
+_states_parallel, _states_serial = _twins(_states_impl)
 
 
 def states(times, tr, prm, att_t, att_p, att_y):
@@ -480,8 +495,7 @@ def _geodetic_impl(xyz):
     return out
 
 
-_geodetic_parallel = nb.njit(cache=True, parallel=True, nogil=True)(_geodetic_impl)
-_geodetic_serial = nb.njit(cache=True, nogil=True)(_geodetic_impl)
+_geodetic_parallel, _geodetic_serial = _twins(_geodetic_impl)
 
 
 def geodetic_many(xyz):
@@ -968,3 +982,22 @@ def _residuals_many_impl(rows, scene, point, pts, line, col, tt_all, tt_off, inv
 
 
 residuals_many = _sized(lambda rows, *a: rows.size, 4000)(_residuals_many_impl)
+
+
+@nb.njit(cache=True, nogil=True)
+def point_normals(j, r, point, n_p):
+    """Per-point normal equations of rays with the orientation fixed: V_p = sum J^T J (n_p, 3,
+    3) and g_p = sum J^T r (n_p, 3) over the measurements k of point ``point[k]``, from the
+    (k, 2, 3) Jacobian blocks ``j`` and (k, 2) residuals ``r`` (``r`` may have no rows: g
+    stays zero)."""
+    v = np.zeros((n_p, 3, 3))
+    g = np.zeros((n_p, 3))
+    with_r = r.shape[0] == j.shape[0]
+    for k in range(j.shape[0]):
+        p = point[k]
+        for a in range(3):
+            for b in range(3):
+                v[p, a, b] += j[k, 0, a] * j[k, 0, b] + j[k, 1, a] * j[k, 1, b]
+            if with_r:
+                g[p, a] += j[k, 0, a] * r[k, 0] + j[k, 1, a] * r[k, 1]
+    return v, g
