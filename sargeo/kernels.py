@@ -803,16 +803,15 @@ def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, n
                 slot = table[cols[k, 0] // nc, cols[k, 0] // nc]
                 for i in range(m):
                     ci = cols[k, i]
-                    rhs[ci] += jo[k, 0, i] * r[k, 0] + jo[k, 1, i] * r[k, 1]
-                    for j in range(m):
-                        val = jo[k, 0, i] * jo[k, 0, j] + jo[k, 1, i] * jo[k, 1, j]
-                        # columns 0..nc-1 are the group's, the rest calibration; a
-                        # (calibration row, group column) entry is the transpose of a strip
-                        # entry
-                        if j >= nc:
-                            strip[ci, cols[k, j] - n_orient] += val
-                        elif i < nc:
-                            blocks[slot, i, j] += val
+                    a0i, a1i = jo[k, 0, i], jo[k, 1, i]
+                    rhs[ci] += a0i * r[k, 0] + a1i * r[k, 1]
+                    # columns 0..nc-1 are the group's, the rest calibration; a (calibration
+                    # row, group column) entry is the transpose of a strip entry
+                    if i < nc:
+                        for j in range(nc):
+                            blocks[slot, i, j] += a0i * jo[k, 0, j] + a1i * jo[k, 1, j]
+                    for j in range(nc, m):
+                        strip[ci, cols[k, j] - n_orient] += a0i * jo[k, 0, j] + a1i * jo[k, 1, j]
                     for j in range(3):
                         c[k, i, j] = jo[k, 0, i] * jp[k, 0, j] + jo[k, 1, i] * jp[k, 1, j]
             ok, vi = _inv3(v)
@@ -837,18 +836,20 @@ def schur_reduce_blocks(jo, jp, r, cols, order, starts, ground_v, ground_g, n, n
                     mirror = q2 != q
                     for i in range(m):
                         ci = cols[k, i]
-                        for j in range(m):
-                            val = -(d[i, 0] * c[k2, j, 0] + d[i, 1] * c[k2, j, 1]
-                                    + d[i, 2] * c[k2, j, 2])
-                            if j >= nc:
-                                strip[ci, cols[k2, j] - n_orient] += val
-                            elif i < nc:
+                        d0, d1, d2 = -d[i, 0], -d[i, 1], -d[i, 2]
+                        if i < nc:
+                            for j in range(nc):
+                                val = d0 * c[k2, j, 0] + d1 * c[k2, j, 1] + d2 * c[k2, j, 2]
                                 blocks[slot, i, j] += val
-                            if mirror:
-                                if i >= nc:
-                                    strip[cols[k2, j], ci - n_orient] += val
-                                elif j < nc:
+                                if mirror:
                                     blocks[slot_t, j, i] += val
+                        for j in range(nc, m):
+                            strip[ci, cols[k2, j] - n_orient] += (
+                                d0 * c[k2, j, 0] + d1 * c[k2, j, 1] + d2 * c[k2, j, 2])
+                        if mirror and i >= nc:
+                            for j in range(m):
+                                strip[cols[k2, j], ci - n_orient] += (
+                                    d0 * c[k2, j, 0] + d1 * c[k2, j, 1] + d2 * c[k2, j, 2])
     blocks = blocks_c[0]
     strip = strip_c[0]
     rhs = rhs_c[0]
