@@ -442,10 +442,10 @@ def _solve_large(smat, rhs, n_orient: int, nc: int) -> np.ndarray:
 
 
 def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, height=None,
-                   iterations: int = 4) -> np.ndarray:
+                   iterations: int = 4, solver: Optional["_Solver"] = None) -> np.ndarray:
     """Initial coordinates: published ones for known points; for the others one ray to a
     height (mean of the known heights) refined by multi-image intersection with the POS
-    orientation."""
+    orientation (``solver``: the problem's solver, to reuse its models)."""
     lay = _Layout(problem, opts)
     x = np.zeros(lay.n) if x is None else x
     pts = problem.known_ecef.copy()
@@ -460,12 +460,13 @@ def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, heigh
     scene_of = problem.meas_scene[first]
     for s in np.unique(scene_of):
         sel = scene_of == s
-        model = SensorModel(problem.scenes[s], lay.kind, lay.correction(x, s))
+        model = (solver.model(x, s) if solver is not None
+                 else SensorModel(problem.scenes[s], lay.kind, lay.correction(x, s)))
         ks = first[sel]
         g = image_to_ground(model, problem.meas_line[ks], problem.meas_column[ks], height=height)
         pts[pis[sel]] = g.ecef
     # refine unknown points with all their measurements, orientation fixed
-    solver = _Solver(problem, opts)
+    solver = solver or _Solver(problem, opts)
     active = unknown[problem.meas_point] & np.isfinite(pts[problem.meas_point, 0])
     for _ in range(iterations):
         vx, vy, _, jp, _ = solver.linearise(x, pts, active, np.ones(active.size), "point")
@@ -505,7 +506,7 @@ def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
     unknown = ~np.isfinite(p.known_ecef[:, 0])
     solver = _Solver(p, opts)
     clock = [time.perf_counter()]
-    pts = initial_points(p, opts)
+    pts = initial_points(p, opts, solver=solver)
     used &= np.isfinite(pts[:, 0]) | ~unknown
     active = used[p.meas_point].copy()
     # points whose rays do not intersect (e.g. seen only from one straight strip: the range
