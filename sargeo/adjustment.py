@@ -324,18 +324,18 @@ class _Solver:
             gv[self.ctrl_idx] = self.wg
             d = pts[self.ctrl_idx] - p.known_ecef[self.ctrl_idx]
             gg[self.ctrl_idx] = np.einsum("nij,nj->ni", self.wg, d)
-        smat, rhs, vinv, gp, c = self._reduced_system(x, joa, jpa, r, ca, pi, order, starts,
-                                                      gv, gg)
+        red, rhs, vinv, gp, c = self._reduced_system(x, joa, jpa, r, ca, pi, order, starts,
+                                                     gv, gg)
         if lam:
-            smat = smat + sp.diags(lam * smat.diagonal())
+            red.extra = lam * red.diagonal()
         factors = None
         if lay.n > DENSE_LIMIT:
             # large blocks: banded Cholesky after a bandwidth-reducing ordering of the groups
             # (no precisions are derived in this mode)
-            dx = -_solve_large(smat, rhs, lay.n_orient, lay.nc)
+            dx = -_solve_large(red, rhs)
         else:
             try:
-                cf = scipy.linalg.cho_factor(smat.toarray(), lower=False, check_finite=False)
+                cf = scipy.linalg.cho_factor(red.dense(), lower=False, check_finite=False)
             except (np.linalg.LinAlgError, ValueError):
                 raise SolverError("the reduced normal equations are not positive definite "
                                   "(the block is not determined: add control or POS "
@@ -360,24 +360,65 @@ class _Solver:
         blocks, strip, rhs, vinv, gp, c = kernels.schur_reduce_blocks(
             joa, jpa, r, ca, order, starts, gv, gg, lay.n, nc, lay.n_orient, table, co.nnz,
             numba.get_num_threads() if self.n_p > 2000 else 1)
-        ii, jj = np.meshgrid(np.arange(nc), np.arange(nc), indexing="ij")
-        rows = (co.row[:, None, None] * nc + ii[None]).ravel()
-        cols = (co.col[:, None, None] * nc + jj[None]).ravel()
-        vals = blocks.ravel()
-        if lay.n > lay.n_orient:
-            # calibration columns: the strip, and its transpose for the orientation rows
-            sr, sc = np.nonzero(strip)
-            sv = strip[sr, sc]
-            orient = sr < lay.n_orient
-            rows = np.concatenate([rows, sr, sc[orient] + lay.n_orient])
-            cols = np.concatenate([cols, sc + lay.n_orient, sr[orient]])
-            vals = np.concatenate([vals, sv, sv[orient]])
         pw = 1.0 / lay.prior_sd ** 2
-        diag = np.arange(lay.n)
-        smat = sp.csr_matrix((np.concatenate([vals, pw]), (np.concatenate([rows, diag]),
-                                                            np.concatenate([cols, diag]))),
-                             shape=(lay.n, lay.n))
-        return smat, rhs + pw * x, vinv, gp, c
+        red = _Reduced(blocks, co.row.astype(np.int64), co.col.astype(np.int64), strip, pw,
+                       lay.n_orient, nc)
+        return red, rhs + pw * x, vinv, gp, c
+
+
+class _Reduced:
+    """The reduced normal matrix S as the kernel leaves it: nc x nc ``blocks`` at group
+    (row, col) pairs, the calibration ``strip`` S[:, n_orient:], and the diagonal of the
+    priors ``pw`` (plus ``extra``, the Levenberg-Marquardt damping)."""
+
+    def __init__(self, blocks, row, col, strip, pw, n_orient, nc):
+        self.blocks, self.row, self.col = blocks, row, col
+        self.strip, self.pw = strip, pw
+        self.n_orient, self.nc = n_orient, nc
+        self.n = pw.size
+        self.extra = 0.0
+
+    def diagonal(self) -> np.ndarray:
+        d = self.pw.copy()
+        nc = self.nc
+        on = self.row == self.col
+        d[(self.row[on, None] * nc + np.arange(nc)).ravel()] += np.diagonal(
+            self.blocks[on], axis1=1, axis2=2).ravel()
+        ncal = self.n - self.n_orient
+        if ncal:
+            d[self.n_orient:] += np.diagonal(self.strip[self.n_orient:])
+        return d
+
+    def dense(self) -> np.ndarray:
+        n, no, nc = self.n, self.n_orient, self.nc
+        ng = no // nc
+        so = np.zeros((ng, nc, ng, nc))
+        so[self.row, :, self.col, :] = self.blocks
+        out = np.zeros((n, n))
+        out[:no, :no] = so.reshape(no, no)
+        if n > no:
+            out[:, no:] = self.strip
+            out[no:, :no] = self.strip[:no].T
+        out[np.diag_indices(n)] += self.pw + self.extra
+        return out
+
+    def csr(self):
+        nc = self.nc
+        ii, jj = np.meshgrid(np.arange(nc), np.arange(nc), indexing="ij")
+        rows = (self.row[:, None, None] * nc + ii[None]).ravel()
+        cols = (self.col[:, None, None] * nc + jj[None]).ravel()
+        vals = self.blocks.ravel()
+        if self.n > self.n_orient:
+            sr, sc = np.nonzero(self.strip)
+            sv = self.strip[sr, sc]
+            orient = sr < self.n_orient
+            rows = np.concatenate([rows, sr, sc[orient] + self.n_orient])
+            cols = np.concatenate([cols, sc + self.n_orient, sr[orient]])
+            vals = np.concatenate([vals, sv, sv[orient]])
+        diag = np.arange(self.n)
+        return sp.csr_matrix((np.concatenate([vals, self.pw + self.extra]),
+                              (np.concatenate([rows, diag]), np.concatenate([cols, diag]))),
+                             shape=(self.n, self.n))
 
 
 #: above this many orientation unknowns the reduced system is kept sparse
@@ -386,34 +427,38 @@ DENSE_LIMIT = 4000
 BAND_BYTES = 1 << 30
 
 
-def _solve_large(smat, rhs, n_orient: int, nc: int) -> np.ndarray:
+def _solve_large(red: "_Reduced", rhs) -> np.ndarray:
     """Solve the reduced normal equations of a large block. The orientation part couples only
     groups that share points, so after reverse Cuthill-McKee on the group graph it is banded
     (strips of scenes: about two strips wide) and LAPACK's banded Cholesky factors it in
     O(n b^2); the few calibration unknowns border the band and are eliminated by their own
     small Schur complement. Sparse LU where the band would be too wide."""
     from scipy.sparse.csgraph import reverse_cuthill_mckee
-    smat = sp.csr_matrix(smat)
-    n = smat.shape[0]
-    a = smat[:n_orient, :n_orient].tocoo()
+    n, n_orient, nc = red.n, red.n_orient, red.nc
     n_g = n_orient // nc
-    adj = sp.csr_matrix((np.ones(a.nnz), (a.row // nc, a.col // nc)), shape=(n_g, n_g))
+    adj = sp.csr_matrix((np.ones(red.row.size), (red.row, red.col)), shape=(n_g, n_g))
     order_g = reverse_cuthill_mckee(adj, symmetric_mode=True)
+    pos = np.empty(n_g, dtype=np.int64)
+    pos[order_g] = np.arange(n_g)
     perm = (order_g[:, None] * nc + np.arange(nc)[None, :]).ravel()
-    inv = np.empty(n_orient, dtype=np.int64)
-    inv[perm] = np.arange(n_orient)
-    i, j = inv[a.row], inv[a.col]
-    band = int(np.max(j - i)) if a.nnz else 0
+    pr, pc = pos[red.row], pos[red.col]
+    upper = pr <= pc
+    band = int(np.max(pc[upper] - pr[upper])) * nc + nc - 1 if upper.any() else nc - 1
     if (band + 1) * n_orient * 8 > BAND_BYTES:
         from scipy.sparse.linalg import splu
         try:
-            return splu(smat.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(rhs)
+            return splu(red.csr().tocsc(), permc_spec="MMD_AT_PLUS_A").solve(rhs)
         except RuntimeError:
             raise SolverError("the reduced normal equations are singular (the block is not "
                               "determined: add control or POS priors)") from None
-    up = i <= j
+    ii, jj = np.meshgrid(np.arange(nc), np.arange(nc), indexing="ij")
+    i = (pr[upper, None, None] * nc + ii[None]).ravel()
+    j = (pc[upper, None, None] * nc + jj[None]).ravel()
+    v = red.blocks[upper].ravel()
+    keep = i <= j  # diagonal blocks: their upper triangle
     ab = np.zeros((band + 1, n_orient))
-    np.add.at(ab, (band + i[up] - j[up], j[up]), a.data[up])
+    ab[band + i[keep] - j[keep], j[keep]] = v[keep]
+    ab[band] += (red.pw + red.extra)[:n_orient][perm]
     try:
         cb = scipy.linalg.cholesky_banded(ab, lower=False, check_finite=False)
     except np.linalg.LinAlgError:
@@ -427,8 +472,9 @@ def _solve_large(smat, rhs, n_orient: int, nc: int) -> np.ndarray:
     if n == n_orient:
         x[perm] = solve_a(r1)
         return x
-    bmat = smat[:n_orient, n_orient:].toarray()[perm]
-    cmat = smat[n_orient:, n_orient:].toarray()
+    bmat = red.strip[:n_orient][perm]
+    cmat = red.strip[n_orient:].copy()
+    cmat[np.diag_indices(n - n_orient)] += (red.pw + red.extra)[n_orient:]
     z = solve_a(np.column_stack([bmat, r1]))
     schur = cmat - bmat.T @ z[:, :-1]
     try:
