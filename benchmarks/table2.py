@@ -48,9 +48,23 @@ def main():
     ap.add_argument("--model", default="rcd", choices=["rcd", "rd"])
     ap.add_argument("--layouts", default="0,1,4,5,9,15")
     ap.add_argument("--out", help="also write the table (Markdown) to this file")
+    ap.add_argument("--noise-px", type=float, default=None,
+                    help="measurement noise (px; default the preset's 0.5)")
+    ap.add_argument("--error-scale", type=float, default=1.0,
+                    help="multiply the POS, calibration and GCP errors of the preset")
     a = ap.parse_args()
     t0 = time.perf_counter()
-    block = simulate.simulate_block(simulate.preset("dengfeng"), a.seed)
+    base = simulate.preset("dengfeng")
+    k = a.error_scale
+    over = dict(pos_offset_sigma_m=k * base.pos_offset_sigma_m,
+                pos_drift_sigma_mps=k * base.pos_drift_sigma_mps,
+                scene_offset_sigma_m=k * base.scene_offset_sigma_m,
+                velocity_bias_sigma_mps=k * base.velocity_bias_sigma_mps,
+                wobble_m=k * base.wobble_m,
+                gcp_sigma_m=tuple(k * v for v in base.gcp_sigma_m))
+    if a.noise_px is not None:
+        over["sigma_px"] = a.noise_px
+    block = simulate.simulate_block(simulate.preset("dengfeng", **over), a.seed)
     print(f"simulated dengfeng seed {a.seed}: {len(block.scenes)} scenes, "
           f"{len(block.point_ids)} points, {block.meas_point.size} measurements "
           f"({time.perf_counter() - t0:.1f} s)")
