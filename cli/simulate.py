@@ -52,6 +52,10 @@ def run(args) -> int:
             raise InputError("--image-area-m", "value", "a positive side in metres",
                              got=args.image_area_m)
         total = sum(s.image.lines * s.image.columns for s in block.scenes)
+        if total > 2e9 and args.image_area_m is None:
+            raise InputError("--images", "size", "at most 2 G pixels in all (about 8 GB of "
+                             "images): add --image-area-m to render only a square of the "
+                             "block", got=f"{total / 1e9:.1f} G pixels")
         log.info("rendering %d images (up to %.1f M pixels)", len(block.scenes), total / 1e6)
         images = render_images(block, looks=args.looks, area_m=args.image_area_m,
                                progress=lambda k, n: log.info("rendered %d of %d", k, n))
