@@ -728,7 +728,23 @@ def match_scenes(views: Sequence[View], dem: Dem, o: MatchOptions = MatchOptions
     shared = vis.T @ vis
     short = [(i, j) for i in range(nv) for j in range(i + 1, nv)
              if (shared[i, j] > 0 or area[i, j] > 0) and counts[i, j] < min_per_overlap]
+    def add(ecef, visible, why):
+        nonlocal cand, rows, attempts
+        n0 = len(cand.ids)
+        none = np.full(len(ecef), -1)
+        dense = Candidates(tuple(f"D{n0 + k + 1:05d}" for k in range(len(ecef))), ecef,
+                           visible, none, np.full(len(ecef), np.nan), np.full(len(ecef), np.nan))
+        log.info("%s: %d more candidates", why, len(ecef))
+        rows2, att2 = _measure(views, dem, dense, o, progress, offset=n0)
+        for r_ in rows2:
+            for g in r_[4]:
+                g[5] += len(attempts)
+        rows += rows2
+        attempts += att2
+        cand = merge_candidates(cand, dense)
+
     if short:
+        # level 1: nodes of the three times denser grid inside each short overlap
         have = {tuple(np.round(x, 1)) for x in cand.ecef}
         pick = set()
         for i, j in short:
@@ -740,19 +756,35 @@ def match_scenes(views: Sequence[View], dem: Dem, o: MatchOptions = MatchOptions
                 pick.update(idx[::step][:need])
         if pick:
             sel = np.array(sorted(pick))
-            n0 = len(cand.ids)
-            dense = Candidates(tuple(f"D{n0 + k + 1:05d}" for k in range(sel.size)),
-                               fine.ecef[sel], fine.visible[sel], fine.ref_scene[sel],
-                               fine.ref_line[sel], fine.ref_column[sel])
-            log.info("%d overlaps with fewer than %d tie points: %d more candidates", len(short),
-                     min_per_overlap, sel.size)
-            rows2, att2 = _measure(views, dem, dense, o, progress, offset=n0)
-            for r_ in rows2:
-                for g in r_[4]:
-                    g[5] += len(attempts)
-            rows += rows2
-            attempts += att2
-            cand = merge_candidates(cand, dense)
+            add(fine.ecef[sel], fine.visible[sel],
+                f"{len(short)} overlaps with fewer than {min_per_overlap} tie points")
+        # level 2: overlaps still short (slivers) get points a third of that spacing around
+        # their nodes
+        counts = _pair_counts(rows, nv)
+        still = [(i, j) for i, j in short if counts[i, j] < min_per_overlap]
+        d = o.spacing_m / 9
+        offsets = ((d, 0), (-d, 0), (0, d), (0, -d), (d, d), (-d, -d), (d, -d), (-d, d))
+        pts, tag = [], []
+        for t, (i, j) in enumerate(still):
+            base = fine.ecef[fine.visible[:, i] & fine.visible[:, j]]
+            for de, dn in offsets if len(base) else ():
+                pts.append(_en_offsets(base, de, dn))
+                tag.append(np.full(len(base), t))
+        if pts:
+            pts, tag = np.concatenate(pts), np.concatenate(tag)
+            g = geodetic(pts)
+            h = dem.sample_geodetic(np.degrees(g[:, 1]), np.degrees(g[:, 0]))
+            ok = np.isfinite(h)
+            pts, tag = geodetic_to_ecef(g[ok, 0], g[ok, 1], h[ok]), tag[ok]
+            vis = visibility(views, pts, reach, o.min_incidence_deg)
+            pick = set()
+            for t, (i, j) in enumerate(still):
+                idx = np.flatnonzero((tag == t) & vis[:, i] & vis[:, j])
+                need = 2 * (min_per_overlap - counts[i, j])
+                pick.update(idx[::max(1, idx.size // need)][:need].tolist())
+            if pick:
+                sel = np.array(sorted(pick))
+                add(pts[sel], vis[sel], f"{len(still)} overlaps still short")
     res = _finish(views, cand, rows, attempts, o)
     res.overlap_area_m2 = {(i, j): float(area[i, j]) for i in range(nv) for j in range(i + 1, nv)
                            if area[i, j] > 0}
