@@ -10,7 +10,7 @@ import sys
 COMMANDS = {
     "project": ("sargeo_cli.project", "ground -> image or image -> ground for a point list"),
     "orient": ("sargeo_cli.orient", "single-image orientation: residuals per model, resection"),
-    "simulate": ("sargeo_cli.simulate", "write a synthetic block (preset dengfeng or small)"),
+    "simulate": ("sargeo_cli.simulate", "write a synthetic block (preset dengfeng, small or pair)"),
     "adjust": ("sargeo_cli.adjust", "block adjustment with POS, GCPs and self-calibration"),
     "ortho": ("sargeo_cli.ortho", "orthorectified GeoTIFF of a scene against a DEM"),
     "match": ("sargeo_cli.match", "tie-point measurement between overlapping scenes"),

@@ -1,10 +1,13 @@
 """Write a synthetic block with its truth (SPEC section 7 layout).
 
-  sargeo simulate PRESET --out DIR [--seed N] [--blunders FRACTION] [--images [--looks L]]
+  sargeo simulate PRESET --out DIR [--seed N] [--blunders FRACTION] [--noise-px S]
+                  [--images [--looks L] [--image-area-m M]]
 
-PRESET ``dengfeng`` is the paper's block (99 airborne X-band scenes in 6 east + 5 west strips);
+PRESET ``dengfeng`` is the paper's block (99 airborne X-band scenes in 6 east + 5 west strips;
+its full-size images are 12 G pixels: --image-area-m renders a square at the centre);
 ``small`` is a 12-scene block for quick tests; ``pair`` two overlapping scenes (one east-,
-one west-flying) small enough to render in a few seconds with --images. DIR/README.md documents the error model.
+one west-flying) small enough to render in a few seconds with --images. DIR/README.md
+documents the error model.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from .common import log
 
 
 def add_arguments(p):
-    p.add_argument("preset", metavar="PRESET", help="dengfeng or small")
+    p.add_argument("preset", metavar="PRESET", help="dengfeng, small or pair")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--blunders", type=float, default=None,
