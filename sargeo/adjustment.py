@@ -331,8 +331,10 @@ class _Solver:
         factors = None
         if lay.n > DENSE_LIMIT:
             # large blocks: banded Cholesky after a bandwidth-reducing ordering of the groups
-            # (no precisions are derived in this mode)
-            dx = -_solve_large(red, rhs)
+            dx, band = _solve_large(red, rhs)
+            dx = -dx
+            if band is not None:
+                factors = ("band", band, c, ca, order, starts, vinv)
         else:
             try:
                 cf = scipy.linalg.cho_factor(red.dense(), lower=False, check_finite=False)
@@ -341,7 +343,7 @@ class _Solver:
                                   "(the block is not determined: add control or POS "
                                   "priors)") from None
             dx = -scipy.linalg.cho_solve(cf, rhs, check_finite=False)
-            factors = (cf, c, ca, order, starts, vinv)
+            factors = ("dense", cf, c, ca, order, starts, vinv)
         dp = kernels.schur_back(c, ca, order, starts, vinv, gp, dx)
         return dx, dp, lin, factors
 
@@ -447,7 +449,7 @@ def _solve_large(red: "_Reduced", rhs) -> np.ndarray:
     if (band + 1) * n_orient * 8 > BAND_BYTES:
         from scipy.sparse.linalg import splu
         try:
-            return splu(red.csr().tocsc(), permc_spec="MMD_AT_PLUS_A").solve(rhs)
+            return splu(red.csr().tocsc(), permc_spec="MMD_AT_PLUS_A").solve(rhs), None
         except RuntimeError:
             raise SolverError("the reduced normal equations are singular (the block is not "
                               "determined: add control or POS priors)") from None
@@ -469,9 +471,13 @@ def _solve_large(red: "_Reduced", rhs) -> np.ndarray:
         return scipy.linalg.cho_solve_banded((cb, False), b, check_finite=False)
     r1 = rhs[:n_orient][perm]
     x = np.empty(n)
+    pos_col = np.empty(n_orient, dtype=np.int64)
+    pos_col[perm] = np.arange(n_orient)
+    factors = {"cb": cb, "band": band, "pos": pos_col, "n_orient": n_orient}
     if n == n_orient:
         x[perm] = solve_a(r1)
-        return x
+        factors.update(g=np.zeros((n_orient, 0)), scinv=np.zeros((0, 0)))
+        return x, factors
     bmat = red.strip[:n_orient][perm]
     cmat = red.strip[n_orient:].copy()
     cmat[np.diag_indices(n - n_orient)] += (red.pw + red.extra)[n_orient:]
@@ -484,7 +490,8 @@ def _solve_large(red: "_Reduced", rhs) -> np.ndarray:
                           "block is not determined: add control or POS priors)") from None
     x[perm] = z[:, -1] - z[:, :-1] @ y
     x[n_orient:] = y
-    return x
+    factors.update(g=np.ascontiguousarray(z[:, :-1]), scinv=np.linalg.inv(schur))
+    return x, factors
 
 
 def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, height=None,
@@ -675,7 +682,7 @@ def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
     clock.append(time.perf_counter())
     # the precision comes from the undamped normal equations at the solution
     factors = state["factors"] if state.get("factors_at_solution") else None
-    if factors is None and lay.n <= DENSE_LIMIT:  # (large blocks: no precisions)
+    if factors is None:
         factors = solver.solve_step(x, pts, active, np.ones(n_meas), used, 0.0, lin)[3]
     # statistics and precisions
     vx, vy = lin[0], lin[1]
@@ -692,12 +699,23 @@ def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
     sd_x = np.full(lay.n, np.nan)
     point_sd = None
     if factors is not None:
-        from . import kernels
-        cf, c, ca, order, starts, vinv = factors
-        sinv = scipy.linalg.cho_solve(cf, np.eye(lay.n), check_finite=False)
-        sd_x = sigma0 * np.sqrt(np.clip(np.diag(sinv), 0, None))
+        kind, fac, c, ca, order, starts, vinv = factors
+        if kind == "dense":
+            sinv = scipy.linalg.cho_solve(fac, np.eye(lay.n), check_finite=False)
+            diag = np.diag(sinv)
+            band_args = (0, np.zeros(0, np.int64), np.zeros((1, 1)), 0, np.zeros((1, 0)),
+                         np.zeros((0, 0)))
+        else:
+            # the band of S^-1 (Takahashi) and the low-rank calibration border
+            sinv = np.zeros((0, 0))
+            zb = kernels.banded_inverse(fac["cb"], fac["band"])
+            g, scinv, pos = fac["g"], fac["scinv"], fac["pos"]
+            diag = np.concatenate([zb[fac["band"], pos] + np.einsum(
+                "ia,ab,ib->i", g[pos], scinv, g[pos]), np.diag(scinv)])
+            band_args = (fac["n_orient"], pos, zb, fac["band"], g, scinv)
+        sd_x = sigma0 * np.sqrt(np.clip(diag, 0, None))
         if opts.point_precision:
-            cov = kernels.point_covariance(c, ca, order, starts, vinv, sinv)
+            cov = kernels.point_covariance(c, ca, order, starts, vinv, sinv, *band_args)
             point_sd = _enu_sd(cov, pts, used, sigma0)
     pts_out = np.where(used[:, None], pts, np.nan)
     orientation = _orientation(lay, x, sd_x, opts, sigma0)

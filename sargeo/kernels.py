@@ -720,10 +720,14 @@ def schur_back(c, cols, order, starts, vinv, gp, dx):
 
 
 @nb.njit(cache=True, nogil=True, parallel=True)
-def point_covariance(c, cols, order, starts, vinv, sinv):
+def point_covariance(c, cols, order, starts, vinv, sinv, n_orient, pos, zb, band, g, scinv):
     """Point covariances V^-1 + V^-1 W_p^T S^-1 W_p V^-1 (n_p, 3, 3) from the measurement
     blocks C_k = A_k^T B_k of :func:`schur_reduce_blocks` and the inverse reduced matrix
-    (T = G S^-1 G^T with G the point's C blocks side by side, as G (S^-1 G^T))."""
+    (T = G S^-1 G^T with G the point's C blocks side by side, as G (S^-1 G^T)). S^-1 is the
+    dense ``sinv``, or, when ``sinv`` has no rows, the bordered band of
+    :func:`bordered_inverse_entry` (``n_orient``, ``pos``, ``zb``, ``band``, ``g``,
+    ``scinv``)."""
+    dense = sinv.shape[0] > 0
     n_p = starts.size - 1
     m = cols.shape[1]
     out = np.zeros((n_p, 3, 3))
@@ -739,7 +743,11 @@ def point_covariance(c, cols, order, starts, vinv, sinv):
                 for q2 in range(a0, a1):
                     k2 = order[q2]
                     for j in range(m):
-                        sij = sinv[ci, cols[k2, j]]
+                        if dense:
+                            sij = sinv[ci, cols[k2, j]]
+                        else:
+                            sij = bordered_inverse_entry(ci, cols[k2, j], n_orient, pos, zb,
+                                                         band, g, scinv)
                         h[row, 0] += sij * c[k2, j, 0]
                         h[row, 1] += sij * c[k2, j, 1]
                         h[row, 2] += sij * c[k2, j, 2]
@@ -1002,3 +1010,59 @@ def point_normals(j, r, point, n_p):
             if with_r:
                 g[p, a] += j[k, 0, a] * r[k, 0] + j[k, 1, a] * r[k, 1]
     return v, g
+
+
+@nb.njit(cache=True, nogil=True, parallel=True)
+def banded_inverse(cb, band):
+    """The entries of S^-1 inside the band of S, from LAPACK's upper banded Cholesky factor
+    ``cb`` (S = U^T U, U[i, j] = cb[band + i - j, j]), in the same storage: Takahashi's
+    recurrence Z_ij = (delta_ij / U_ii - sum_{k=i+1}^{i+band} U_ik Z_kj) / U_ii for j >= i,
+    from the last row up, O(n band^2)."""
+    n = cb.shape[1]
+    zb = np.zeros_like(cb)
+    for i in range(n - 1, -1, -1):
+        uii = cb[band, i]
+        kmax = min(i + band, n - 1)
+        # off the diagonal, row i needs only the rows below it (in parallel); the diagonal
+        # needs row i's own off-diagonal entries, so it comes last
+        for j in nb.prange(i + 1, kmax + 1):
+            acc = 0.0
+            for k in range(i + 1, kmax + 1):
+                # Z_kj from the upper storage (symmetric)
+                if k <= j:
+                    z = zb[band + k - j, j]
+                else:
+                    z = zb[band + j - k, k]
+                acc += cb[band + i - k, k] * z
+            zb[band + i - j, j] = -acc / uii
+        acc = 0.0
+        for k in range(i + 1, kmax + 1):
+            acc += cb[band + i - k, k] * zb[band + i - k, k]
+        zb[band, i] = (1.0 / uii - acc) / uii
+    return zb
+
+
+@nb.njit(cache=True, nogil=True)
+def bordered_inverse_entry(ci, cj, n_orient, pos, zb, band, g, scinv):
+    """Entry (ci, cj) of the inverse of the bordered matrix [[A, B], [B^T, C]] from the band
+    of A^-1 (``zb``, A's rows reordered by ``pos``), G = A^-1 B (reordered rows) and the
+    inverse Schur complement ``scinv``: A^-1 + G Sc^-1 G^T, -G Sc^-1 and Sc^-1. Orientation
+    pairs outside the band (never co-observed) come back as the low-rank part only."""
+    ncal = scinv.shape[0]
+    if ci >= n_orient and cj >= n_orient:
+        return scinv[ci - n_orient, cj - n_orient]
+    if ci >= n_orient:
+        ci, cj = cj, ci
+    pi = pos[ci]
+    if cj >= n_orient:
+        acc = 0.0
+        for a in range(ncal):
+            acc -= g[pi, a] * scinv[a, cj - n_orient]
+        return acc
+    pj = pos[cj]
+    lo, hi = min(pi, pj), max(pi, pj)
+    acc = zb[band + lo - hi, hi] if hi - lo <= band else 0.0
+    for a in range(ncal):
+        for b in range(ncal):
+            acc += g[pi, a] * scinv[a, b] * g[pj, b]
+    return acc

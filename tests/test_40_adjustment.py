@@ -156,9 +156,9 @@ def test_adjustment_beats_pos_and_more_gcps_help(block):
 def test_large_block_solvers_match_dense(block, monkeypatch, band_bytes):
     """Large blocks solve the reduced system by banded Cholesky after reverse Cuthill-McKee
     (or, when the band is too wide, sparse LU); on a small block every path gives the dense
-    solution."""
-    opts = adjustment.AdjustmentOptions(self_calibration=True, priors=POS, robust=False,
-                                        point_precision=False)
+    solution, and the banded path the dense path's precisions (Takahashi's band of the
+    inverse with the calibration border)."""
+    opts = adjustment.AdjustmentOptions(self_calibration=True, priors=POS, robust=False)
     dense = adjustment.adjust(problem_of(block, "5"), opts)
     monkeypatch.setattr(adjustment, "DENSE_LIMIT", 0)
     monkeypatch.setattr(adjustment, "BAND_BYTES", band_bytes)
@@ -167,6 +167,15 @@ def test_large_block_solvers_match_dense(block, monkeypatch, band_bytes):
     ok = dense.used_points
     assert np.abs(dense.points_ecef[ok] - large.points_ecef[ok]).max() < 1e-5
     assert abs(dense.sigma0 - large.sigma0) < 1e-6
+    if band_bytes:
+        np.testing.assert_allclose(large.point_sd_enu[ok], dense.point_sd_enu[ok], rtol=1e-6)
+        for gd, gl in zip(dense.orientation.groups.values(), large.orientation.groups.values()):
+            for key in gd.sd:
+                np.testing.assert_allclose(gl.sd[key], gd.sd[key], rtol=1e-6)
+        for cd, cl in zip(dense.orientation.calibration.values(),
+                          large.orientation.calibration.values()):
+            assert abs(cl.sd_dx0_px - cd.sd_dx0_px) <= 1e-6 * cd.sd_dx0_px
+            assert abs(cl.sd_dy0_px - cd.sd_dy0_px) <= 1e-6 * cd.sd_dy0_px
 
 
 @pytest.mark.parametrize("model, selfcal", [("rcd", True), ("rd", True), ("leberl", False)])
