@@ -42,17 +42,19 @@ def main():
                                    np.full(b.meas_point.size, 0.5))
     priors = Priors(pos_sigma_m=5.0, pos_drift_sigma_mps=0.05, att_sigma_deg=0.1,
                     att_drift_sigma_degps=0.01, cal_sigma_px=20.0)
-    for robust in ((False,) if a.large else (False, True)):
+    runs = [(False, False), (False, True)] if a.large else [(False, True), (True, True)]
+    for robust, precision in runs:
         opts = adjustment.AdjustmentOptions(self_calibration=True, priors=priors, robust=robust,
-                                            point_precision=not a.large)
-        if not robust and not a.large:
+                                            precision=precision, point_precision=not a.large)
+        if not robust and precision and not a.large:
             adjustment.adjust(prob, opts)  # warm-up (compilation)
         t1 = time.perf_counter()
         res = adjustment.adjust(prob, opts)
         dt = time.perf_counter() - t1
         sec = res.statistics["seconds"]
         print(f"{len(b.scenes)} scenes, {n_p} points, {b.meas_point.size} measurements "
-              f"(simulated in {t_sim:.1f} s); robust={robust}: {dt:.2f} s in all = "
+              f"(simulated in {t_sim:.1f} s); robust={robust}, precisions={precision}: "
+              f"{dt:.2f} s in all = "
               f"intersection {sec['intersection']:.2f} + solve {sec['solve']:.2f} "
               f"({res.iterations} Gauss-Newton iterations) + statistics and precisions "
               f"{sec['precision']:.2f}; sigma0 {res.sigma0:.3f}, converged {res.converged}")

@@ -68,7 +68,8 @@ class AdjustmentOptions:
     robust: bool = True
     reject_threshold: float = 5.0
     huber_k: float = 2.0
-    point_precision: bool = True
+    precision: bool = True        # standard deviations of the coefficients and calibration
+    point_precision: bool = True  # and of the points (needs precision)
 
 
 @dataclass(frozen=True, eq=False)
@@ -446,6 +447,7 @@ def _solve_large(red: "_Reduced", rhs) -> np.ndarray:
     pr, pc = pos[red.row], pos[red.col]
     upper = pr <= pc
     band = int(np.max(pc[upper] - pr[upper])) * nc + nc - 1 if upper.any() else nc - 1
+    log.debug("reduced system: %d unknowns, band %d after reverse Cuthill-McKee", n, band)
     if (band + 1) * n_orient * 8 > BAND_BYTES:
         from scipy.sparse.linalg import splu
         try:
@@ -682,8 +684,10 @@ def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
     clock.append(time.perf_counter())
     # the precision comes from the undamped normal equations at the solution
     factors = state["factors"] if state.get("factors_at_solution") else None
-    if factors is None:
+    if factors is None and opts.precision:
         factors = solver.solve_step(x, pts, active, np.ones(n_meas), used, 0.0, lin)[3]
+    if not opts.precision:
+        factors = None
     # statistics and precisions
     vx, vy = lin[0], lin[1]
     n_obs_img = 2 * int(active.sum())
@@ -710,7 +714,7 @@ def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
             sinv = np.zeros((0, 0))
             zb = kernels.banded_inverse(fac["cb"], fac["band"])
             g, scinv, pos = fac["g"], fac["scinv"], fac["pos"]
-            diag = np.concatenate([zb[fac["band"], pos] + np.einsum(
+            diag = np.concatenate([zb[pos, fac["band"]] + np.einsum(
                 "ia,ab,ib->i", g[pos], scinv, g[pos]), np.diag(scinv)])
             band_args = (fac["n_orient"], pos, zb, fac["band"], g, scinv)
         sd_x = sigma0 * np.sqrt(np.clip(diag, 0, None))

@@ -1015,37 +1015,41 @@ def point_normals(j, r, point, n_p):
 @nb.njit(cache=True, nogil=True, parallel=True)
 def banded_inverse(cb, band):
     """The entries of S^-1 inside the band of S, from LAPACK's upper banded Cholesky factor
-    ``cb`` (S = U^T U, U[i, j] = cb[band + i - j, j]), in the same storage: Takahashi's
-    recurrence Z_ij = (delta_ij / U_ii - sum_{k=i+1}^{i+band} U_ik Z_kj) / U_ii for j >= i,
-    from the last row up, O(n band^2)."""
+    ``cb`` (S = U^T U, U[i, j] = cb[band + i - j, j]): Takahashi's recurrence
+    Z_ij = (delta_ij / U_ii - sum_{k=i+1}^{i+band} U_ik Z_kj) / U_ii for j >= i, from the last
+    row up, O(n band^2). Returned symmetric, row by row: W[j, band + k - j] = Z_kj for
+    |k - j| <= band (so that the sums run over contiguous memory)."""
     n = cb.shape[1]
-    zb = np.zeros_like(cb)
+    w = np.zeros((n, 2 * band + 1))
+    u = np.zeros(band + 1)
     for i in range(n - 1, -1, -1):
         uii = cb[band, i]
         kmax = min(i + band, n - 1)
+        nk = kmax - i
+        for q in range(1, nk + 1):  # row i of U, contiguous
+            u[q] = cb[band - q, i + q]
         # off the diagonal, row i needs only the rows below it (in parallel); the diagonal
         # needs row i's own off-diagonal entries, so it comes last
         for j in nb.prange(i + 1, kmax + 1):
             acc = 0.0
-            for k in range(i + 1, kmax + 1):
-                # Z_kj from the upper storage (symmetric)
-                if k <= j:
-                    z = zb[band + k - j, j]
-                else:
-                    z = zb[band + j - k, k]
-                acc += cb[band + i - k, k] * z
-            zb[band + i - j, j] = -acc / uii
+            base = band + i - j  # W[j, base + q] = Z_{i+q, j}
+            for q in range(1, nk + 1):
+                acc += u[q] * w[j, base + q]
+            z = -acc / uii
+            w[j, band + i - j] = z
+        for j in range(i + 1, kmax + 1):
+            w[i, band + j - i] = w[j, band + i - j]
         acc = 0.0
-        for k in range(i + 1, kmax + 1):
-            acc += cb[band + i - k, k] * zb[band + i - k, k]
-        zb[band, i] = (1.0 / uii - acc) / uii
-    return zb
+        for q in range(1, nk + 1):
+            acc += u[q] * w[i, band + q]
+        w[i, band] = (1.0 / uii - acc) / uii
+    return w
 
 
 @nb.njit(cache=True, nogil=True)
 def bordered_inverse_entry(ci, cj, n_orient, pos, zb, band, g, scinv):
     """Entry (ci, cj) of the inverse of the bordered matrix [[A, B], [B^T, C]] from the band
-    of A^-1 (``zb``, A's rows reordered by ``pos``), G = A^-1 B (reordered rows) and the
+    of A^-1 (``zb`` as :func:`banded_inverse` returns it, A's rows reordered by ``pos``), G = A^-1 B (reordered rows) and the
     inverse Schur complement ``scinv``: A^-1 + G Sc^-1 G^T, -G Sc^-1 and Sc^-1. Orientation
     pairs outside the band (never co-observed) come back as the low-rank part only."""
     ncal = scinv.shape[0]
@@ -1060,8 +1064,7 @@ def bordered_inverse_entry(ci, cj, n_orient, pos, zb, band, g, scinv):
             acc -= g[pi, a] * scinv[a, cj - n_orient]
         return acc
     pj = pos[cj]
-    lo, hi = min(pi, pj), max(pi, pj)
-    acc = zb[band + lo - hi, hi] if hi - lo <= band else 0.0
+    acc = zb[pi, band + pj - pi] if abs(pj - pi) <= band else 0.0
     for a in range(ncal):
         for b in range(ncal):
             acc += g[pi, a] * scinv[a, b] * g[pj, b]
