@@ -42,6 +42,12 @@ def main():
                                    np.full(b.meas_point.size, 0.5))
     priors = Priors(pos_sigma_m=5.0, pos_drift_sigma_mps=0.05, att_sigma_deg=0.1,
                     att_drift_sigma_degps=0.01, cal_sigma_px=20.0)
+    if a.large:  # compile (or load) the large-block kernels on a small block first
+        small = simulate.simulate_block(simulate.preset("small"), 1)
+        limit, adjustment.DENSE_LIMIT = adjustment.DENSE_LIMIT, 0
+        adjustment.adjust(simulate.problem_with_ties(small, "5"), adjustment.AdjustmentOptions(
+            self_calibration=True, priors=priors))
+        adjustment.DENSE_LIMIT = limit
     runs = [(False, False), (False, True)] if a.large else [(False, True), (True, True)]
     for robust, precision in runs:
         opts = adjustment.AdjustmentOptions(self_calibration=True, priors=priors, robust=robust,
