@@ -43,18 +43,21 @@ def render(block, out_dir, area_m, looks):
     simulate.write_block(block, out_dir, images)
 
 
+def centre_square(block, half_m):
+    """A mask function: ECEF points within ``half_m`` (east and north) of the block centre."""
+    origin = simulate.block_origin(block)
+    g = geodetic(origin)[0]
+    r = enu_basis(g[0], g[1])
+
+    def inside(ecef):
+        return np.all(np.abs(((ecef - origin) @ r.T)[:, :2]) <= half_m, axis=1)
+    return inside
+
+
 def run_match(block, views, o, area_m=None):
     dem = simulate.block_dem(block)
-    within = None
-    if area_m is not None:  # only where the images were rendered
-        origin = simulate.block_origin(block)
-        g = geodetic(origin)[0]
-        r = enu_basis(g[0], g[1])
-
-        def within(ecef):
-            enu = (ecef - origin) @ r.T
-            # room for the template and a search window inside the rendered pixels
-            return np.all(np.abs(enu[:, :2]) <= area_m / 2 - o.template_m / 2 - 20, axis=1)
+    # only where the images were rendered, with room for the template and a search window
+    within = None if area_m is None else centre_square(block, area_m / 2 - o.template_m / 2 - 20)
     t0 = time.perf_counter()
     res = match.match_scenes(views, dem, o, within=within)
     return res, time.perf_counter() - t0
@@ -69,7 +72,6 @@ def report(block, res, index, dt, spacing):
     other = np.any(err != 0, axis=1)
     e = np.hypot(err[other, 0], err[other, 1])
     over = res.overlap_summary()
-    ties = np.array([o["tie_points"] for o in over])
     n_pts = np.unique(res.meas_point).size
     print(f"{len(res.candidates.ids)} candidates over {len(res.view_ids)} scenes; "
           f"{len(res.attempts)} pair measurements: " +

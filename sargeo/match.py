@@ -310,7 +310,7 @@ def match_one(ref: View, other: View, ecef, dem: Dem, o: MatchOptions = MatchOpt
         cache[key] = ortho_patch(ref, local, dem, (0.0, 0.0), gc, nt, o.filter_nodes)
     tpl = cache[key]
     if tpl is None:
-        return replace_status(nan, "outside")
+        return replace(nan, status="outside")
     # near the image border the search window shrinks until it fits (a true shift beyond
     # it then puts the peak on the border, which is refused)
     srch = None
@@ -319,10 +319,10 @@ def match_one(ref: View, other: View, ecef, dem: Dem, o: MatchOptions = MatchOpt
         srch = ortho_patch(other, local, dem, (0.0, 0.0), gc, ns, o.filter_nodes)
         radius *= 0.6
     if srch is None:
-        return replace_status(nan, "outside")
+        return replace(nan, status="outside")
     cpk = correlate(srch, tpl)
     if cpk is None or not np.isfinite(cpk.dx):
-        return replace_status(nan, "no peak")
+        return replace(nan, status="no peak")
     if cpk.ncc < o.min_coarse_ncc or cpk.ratio < o.min_peak_ratio:
         return replace(nan, coarse_ncc=cpk.ncc, ratio=cpk.ratio, status="weak")
     shift = np.array([cpk.dx * gc, cpk.dy * gc])
@@ -339,14 +339,14 @@ def match_one(ref: View, other: View, ecef, dem: Dem, o: MatchOptions = MatchOpt
         cache[key] = ortho_patch(ref, local, dem, (0.0, 0.0), g, nf, o.filter_nodes)
     tpl = cache[key]
     if tpl is None:
-        return replace_status(nan, "outside")
+        return replace(nan, status="outside")
     margin = int(math.ceil(1.5 * gc / g)) + 1
     best = None
     for it in range(6):
         srch = ortho_patch(other, local, dem, shift, g, nf + 2 * margin, o.filter_nodes)
         pk = correlate(srch, tpl)
         if pk is None or not np.isfinite(pk.dx):
-            return replace_status(nan, "no fine peak")
+            return replace(nan, status="no fine peak")
         shift = shift + np.array([pk.dx, pk.dy]) * g
         best = pk
         if abs(pk.dx) < 0.02 and abs(pk.dy) < 0.02:
@@ -357,7 +357,10 @@ def match_one(ref: View, other: View, ecef, dem: Dem, o: MatchOptions = MatchOpt
                        status="weak")
     # back-matching: the other view's template at the found position, in the reference
     tpl_b = ortho_patch(other, local, dem, shift, g, nf, o.filter_nodes)
-    srch_a = ortho_patch(ref, local, dem, (0.0, 0.0), g, nf + 4, o.filter_nodes)
+    key = ("back", nf + 4, round(g, 6))
+    if key not in cache:
+        cache[key] = ortho_patch(ref, local, dem, (0.0, 0.0), g, nf + 4, o.filter_nodes)
+    srch_a = cache[key]
     bk = correlate(srch_a, tpl_b)
     back = math.hypot(bk.dx, bk.dy) if bk is not None and np.isfinite(bk.dx) else np.inf
     pts = ground_nodes(local, dem, np.array([shift[0]]), np.array([shift[1]]))
@@ -367,10 +370,6 @@ def match_one(ref: View, other: View, ecef, dem: Dem, o: MatchOptions = MatchOpt
         status = "outside"
     return PairMatch(tuple(float(v) for v in shift), float(pr.line[0]), float(pr.column[0]),
                      best.ncc, cpk.ncc, cpk.ratio, back, g, status)
-
-
-def replace_status(m: PairMatch, status: str) -> PairMatch:
-    return replace(m, status=status)
 
 
 # --------------------------------------------------------------------------- block matching
@@ -514,7 +513,6 @@ class BlockMatch:
     meas_sigma: np.ndarray
     attempts: list = field(default_factory=list)   # dicts: point, ref, view, status, ncc, ...
     pair_sigma: dict = field(default_factory=dict)
-    warnings: list = field(default_factory=list)
     overlap_area_m2: dict = field(default_factory=dict)  # (i, j) -> m^2 (from match_scenes)
 
     def overlap_summary(self) -> list:
@@ -623,8 +621,8 @@ def _measure(views, dem, c: Candidates, o: MatchOptions, progress=None, offset: 
                 m = match_one(views[r], views[s], X, dem, o, cache)
             except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
                 log.debug("point %s view %s: %s", c.ids[p], views[s].id, exc)
-                m = replace_status(PairMatch((np.nan, np.nan), np.nan, np.nan, np.nan, np.nan,
-                                             np.nan, np.nan, np.nan), "error")
+                m = PairMatch((np.nan, np.nan), np.nan, np.nan, np.nan, np.nan, np.nan, np.nan,
+                              np.nan, "error")
             done += 1
             attempts.append({"point": p + offset, "ref": r, "view": s, "status": m.status,
                              "ncc": m.ncc, "coarse_ncc": m.coarse_ncc, "peak_ratio": m.ratio,
