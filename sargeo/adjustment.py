@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
+import numba
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
@@ -273,10 +274,8 @@ class _Solver:
         if self._batch is None:
             self._batch = _Batch.of(self, x) or False
         if self._batch:
-            cols = self._cols
             self._batch.residuals(self, x, pts, active, partials, vx, vy, jp, jo)
-            return vx, vy, jo, jp, cols
-        cols = np.zeros((m, ncol), dtype=np.int64)
+            return vx, vy, jo, jp, self._cols
         for s, idx in enumerate(self.by_scene):
             idx = idx[active[idx]]
             if idx.size == 0:
@@ -290,8 +289,7 @@ class _Solver:
                     jo[idx, :, lay.nc:] = r.d_cal
             if r.d_point is not None:
                 jp[idx] = r.d_point
-            cols[idx] = lay.columns(s)
-        return vx, vy, jo, jp, cols
+        return vx, vy, jo, jp, self._cols
 
     def cost(self, vx, vy, x, pts, active, weights):
         w = weights[active] / self.p.meas_sigma[active] ** 2
@@ -359,7 +357,6 @@ class _Solver:
         co = (inc.T @ inc).tocoo()
         table = np.full((n_groups, n_groups), -1, dtype=np.int64)
         table[co.row, co.col] = np.arange(co.nnz)
-        import numba
         blocks, strip, rhs, vinv, gp, c = kernels.schur_reduce_blocks(
             joa, jpa, r, ca, order, starts, gv, gg, lay.n, nc, lay.n_orient, table, co.nnz,
             numba.get_num_threads() if self.n_p > 2000 else 1)
