@@ -15,12 +15,12 @@ adjustment converged, 1 when it did not (the report says why), 2 on bad input.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
-from .common import add_crs_arg, add_prior_args, load_scene, log, priors_from, scene_files
+from .common import (add_crs_arg, add_prior_args, finite_or_null, load_scene, log, priors_from,
+                     scene_files)
 
 
 def add_arguments(p):
@@ -200,24 +200,13 @@ def summary_table(rep) -> str:
     return "\n".join(lines)
 
 
-def _finite_or_null(obj):
-    """JSON has no NaN: non-finite numbers become null."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite_or_null(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_finite_or_null(v) for v in obj]
-    return obj
-
-
 def _write_outputs(args, problem, result, report, crs):
     from sargeo.geodesy import from_ecef
     from sargeo.io.atomic import write_text
     from sargeo.io.orientation_json import write_orientation
     from sargeo.io.points_csv import write_csv
     write_orientation(args.out, result.orientation)
-    write_text(args.report, json.dumps(_finite_or_null(report), indent=1) + "\n")
+    write_text(args.report, json.dumps(finite_or_null(report), indent=1) + "\n")
     x, y, z = from_ecef(result.points_ecef, crs)
     sd = result.point_sd_enu if result.point_sd_enu is not None else np.full((len(x), 3), np.nan)
     write_csv(args.points_out, ["id", "x", "y", "z", "sx", "sy", "sz"],

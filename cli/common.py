@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 
 log = logging.getLogger("sargeo.cli")
@@ -30,6 +31,17 @@ def scene_files(items):
         else:
             out.append(path)
     return out
+
+
+def finite_or_null(obj):
+    """JSON has no NaN: non-finite numbers (numpy's too) become null, tuples lists."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite_or_null(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_or_null(v) for v in obj]
+    return obj
 
 
 def load_orientation(path):

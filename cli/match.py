@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import (Progress, add_crs_arg, add_model_args, load_orientation, load_scene, log,
-                     scene_files)
+from .common import (Progress, add_crs_arg, add_model_args, finite_or_null, load_orientation,
+                     load_scene, log, scene_files)
 
 
 def add_arguments(p):
@@ -122,8 +122,7 @@ def run(args) -> int:
     if args.template_m is not None:
         kw["template_m"] = args.template_m
     o = MatchOptions(**kw)
-    reach = o.template_m / 2 + 4 * o.coarse_spacing_m
-    extra = _known(args, views, dem, reach) if args.points else None
+    extra = _known(args, views, dem, o) if args.points else None
     bar = Progress("match", "pairs")
     t0 = time.perf_counter()
     try:
@@ -148,7 +147,7 @@ def run(args) -> int:
     _print_summary(summary)
     if args.report:
         from sargeo.io.atomic import write_text
-        write_text(args.report, json.dumps(_json_safe(summary | {"attempts": _attempts(res)}),
+        write_text(args.report, json.dumps(finite_or_null(summary | {"attempts": _attempts(res)}),
                                            indent=1) + "\n")
     if args.plot:
         from sargeo.plots import match_plot
@@ -159,7 +158,7 @@ def run(args) -> int:
     return 0
 
 
-def _known(args, views, dem, reach):
+def _known(args, views, dem, o):
     from sargeo.errors import InputError
     from sargeo.geodesy import parse_crs, to_ecef
     from sargeo.io.points_csv import read_ground_points, read_measurements
@@ -174,7 +173,7 @@ def _known(args, views, dem, reach):
                              "columns point_id,scene_id,line,column")
         for pid, sid, ln, co in zip(m.point_ids, m.scene_ids, m.line, m.column):
             ref.setdefault(pid, (sid, float(ln), float(co)))
-    return known_candidates(views, dem, pts.ids, ecef, reach, ref)
+    return known_candidates(views, dem, pts.ids, ecef, o.reach_m, ref, o.min_incidence_deg)
 
 
 def _summary(res, seconds, skipped):
@@ -204,16 +203,6 @@ def _attempts(res):
              "coarse_ncc": a["coarse_ncc"], "peak_ratio": a["peak_ratio"],
              "back_nodes": a["back_nodes"], "shift_en_m": a["shift_en_m"]}
             for a in res.attempts]
-
-
-def _json_safe(x):
-    if isinstance(x, dict):
-        return {k: _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def _print_summary(s):

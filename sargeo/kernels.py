@@ -556,6 +556,12 @@ def trajectory_many(tr, times):
     return out
 
 
+def node_indices(n: int, step: int) -> np.ndarray:
+    """Node indices every ``step`` of 0..n-1, the last one included (for
+    :func:`bilinear_nodes`)."""
+    return np.unique(np.concatenate([np.arange(0, n, step), [n - 1]])).astype(np.int64)
+
+
 @_sized(lambda node_r, node_c, vals, rows, cols: rows * cols)
 def bilinear_nodes(node_r, node_c, vals, rows, cols):
     """Bilinear interpolation of node values ``vals`` (L, nr, nc), given at integer pixel rows

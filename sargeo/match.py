@@ -64,13 +64,17 @@ class MatchOptions:
     min_incidence_deg: float = 15.0   # no tie points nearer nadir (see visibility)
     seed: int = 0
 
+    @property
+    def reach_m(self) -> float:
+        """Ground radius a candidate needs inside a view: the template and a short search."""
+        return self.template_m / 2 + 4 * self.coarse_spacing_m
+
 
 class ImageSource:
     """An amplitude (or complex) SAR image in radar geometry: a numpy array or a raster path,
     read window by window. Zero pixels are taken as not imaged."""
 
-    def __init__(self, data, name: str = "image"):
-        self.name = str(name)
+    def __init__(self, data):
         self._ds = None
         if isinstance(data, np.ndarray):
             arr = np.abs(data) if np.iscomplexobj(data) else data
@@ -87,7 +91,6 @@ class ImageSource:
                 raise InputError(str(data), "raster", "a readable image", got=str(exc)) from None
             self._array = None
             self.shape = (self._ds.height, self._ds.width)
-            self.name = str(data)
 
     def close(self):
         if self._ds is not None:
@@ -124,18 +127,16 @@ class View:
 
 @dataclass(frozen=True)
 class Local:
-    """A ground point and its local north-up frame: ECEF on the ellipsoid and the ENU basis."""
+    """A ground point's local north-up frame: its foot on the ellipsoid (ECEF) and the ENU
+    basis there."""
 
-    lat: float
-    lon: float
     base: np.ndarray
     enu: np.ndarray
 
     @classmethod
     def at(cls, ecef) -> "Local":
         g = geodetic(np.asarray(ecef, float)[None])[0]
-        return cls(float(g[0]), float(g[1]), geodetic_to_ecef(g[0], g[1], 0.0),
-                   enu_basis(g[0], g[1]))
+        return cls(geodetic_to_ecef(g[0], g[1], 0.0), enu_basis(g[0], g[1]))
 
 
 def ground_nodes(local: Local, dem: Dem, east, north) -> np.ndarray:
@@ -154,7 +155,7 @@ def patch_lut(view: View, local: Local, dem: Dem, centre_en, spacing: float, n: 
     interpolation error is below 0.005 px for the DEMs here). None off the DEM or the image."""
     from . import kernels
     k = (np.arange(n) - (n - 1) / 2.0) * spacing
-    nodes = np.unique(np.r_[np.arange(0, n, step), n - 1]).astype(np.int64)
+    nodes = kernels.node_indices(n, step)
     ee, nn = np.meshgrid(centre_en[0] + k[nodes], centre_en[1] - k[nodes])
     pts = ground_nodes(local, dem, ee, nn).reshape(-1, 3)
     if not np.isfinite(pts).all():
@@ -232,10 +233,10 @@ def correlate(search: np.ndarray, template: np.ndarray, exclusion: int = 1) -> O
     peaks[max(i - exclusion, 0):i + exclusion + 1, max(j - exclusion, 0):j + exclusion + 1] = False
     second = float(r[peaks].max()) if peaks.any() else -1.0
     ratio = best / second if second > 0 else np.inf
-    sx = _parabola(r[i, j - 1], r[i, j], r[i, j + 1]) if 0 < j < w - 1 else 0.0
-    sy = _parabola(r[i - 1, j], r[i, j], r[i + 1, j]) if 0 < i < h - 1 else 0.0
     if not (0 < j < w - 1 and 0 < i < h - 1):
         return Peak(np.nan, np.nan, float(best), ratio)  # on the border: not a peak
+    sx = _parabola(r[i, j - 1], r[i, j], r[i, j + 1])
+    sy = _parabola(r[i - 1, j], r[i, j], r[i + 1, j])
     cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
     return Peak(j + sx - cx, -(i + sy - cy), float(best), float(ratio))
 
@@ -296,15 +297,18 @@ class PairMatch:
 def match_one(ref: View, other: View, ecef, dem: Dem, o: MatchOptions = MatchOptions(),
               ref_patch_cache: Optional[dict] = None) -> PairMatch:
     """Measure ground point ``ecef`` (seen by ``ref`` at its predicted image position) in
-    ``other``: coarse NCC search, iterated fine NCC, back-matching."""
+    ``other``: coarse NCC search, iterated fine NCC, back-matching. ``ref_patch_cache`` (one
+    dict per ground point and reference) keeps the reference's patches for the next view."""
     local = Local.at(ecef)
     nan = PairMatch((np.nan, np.nan), np.nan, np.nan, np.nan, np.nan, np.nan, np.nan, np.nan)
+    cache = ref_patch_cache if ref_patch_cache is not None else {}
     # search radius from both views' POS uncertainty
-    cov = view_sigma(ref, ecef, o) + view_sigma(other, ecef, o)
+    if "sigma" not in cache:
+        cache["sigma"] = view_sigma(ref, ecef, o)
+    cov = cache["sigma"] + view_sigma(other, ecef, o)
     radius = min(o.search_k * math.sqrt(max(cov[0, 0], cov[1, 1])), o.max_search_m)
     gc = o.coarse_spacing_m
     nt = _odd(o.coarse_template_m / gc)
-    cache = ref_patch_cache if ref_patch_cache is not None else {}
     key = ("coarse", nt)
     if key not in cache:
         cache[key] = ortho_patch(ref, local, dem, (0.0, 0.0), gc, nt, o.filter_nodes)
@@ -485,8 +489,7 @@ def _incidence(view: View, ecef: np.ndarray):
     t, _, rng = view.model.image_times(pr.line, pr.column)
     s = view.model.state(t)[:, 0:3]
     g = geodetic(ecef)
-    up = np.stack([np.cos(g[:, 0]) * np.cos(g[:, 1]), np.cos(g[:, 0]) * np.sin(g[:, 1]),
-                   np.sin(g[:, 0])], -1)
+    up = enu_basis(g[:, 0], g[:, 1])[:, 2]
     los = s - ecef
     cos_i = np.einsum("ij,ij->i", los, up) / np.linalg.norm(los, axis=1)
     return np.sqrt(np.clip(1 - cos_i ** 2, 1e-6, 1)), rng, t
@@ -520,6 +523,8 @@ class BlockMatch:
         both see the ground with room for a template), pair measurements accepted and
         rejected, tie points (points measured in both)."""
         vis = self.candidates.visible
+        shared = _shared_counts(self.meas_point, self.meas_view, len(self.candidates.ids),
+                                vis.shape[1])
         out = []
         acc = {}
         for a in self.attempts:
@@ -533,17 +538,13 @@ class BlockMatch:
                     continue
                 d = acc.get((i, j), {"accepted": 0, "rejected": 0})
                 # a pair's tie points: points measured (accepted) in both views
-                both = self._measured_in_both(i, j)
+                both = int(shared[i, j])
                 out.append({"scenes": [self.view_ids[i], self.view_ids[j]], "candidates": n,
                             "area_m2": self.overlap_area_m2.get((i, j)),
                             "matched": d["accepted"], "rejected": d["rejected"],
                             "tie_points": both})
         return out
 
-    def _measured_in_both(self, i, j) -> int:
-        a = set(self.meas_point[self.meas_view == i].tolist())
-        b = set(self.meas_point[self.meas_view == j].tolist())
-        return len(a & b)
 
 
 def _design(line, col, terms: int, scale) -> np.ndarray:
@@ -681,15 +682,22 @@ def match_block(views: Sequence[View], dem: Dem, candidates: Candidates,
     return _finish(views, candidates, rows, attempts, o)
 
 
-def _pair_counts(rows, nv) -> np.ndarray:
-    """(nv, nv) number of points with accepted measurements in both views."""
-    n = np.zeros((nv, nv), int)
-    for p, r, _, _, got in rows:
-        vs = sorted({r} | {g[0] for g in got})
-        for i in vs:
-            for j in vs:
-                n[i, j] += 1
-    return n
+def _shared_counts(point, view, n_points: int, nv: int) -> np.ndarray:
+    """(nv, nv): number of points measured in both views, from measurement (point, view)
+    index arrays."""
+    import scipy.sparse as sp
+    m = sp.csr_matrix((np.ones(point.size), (point, view)), shape=(n_points, nv))
+    m.data[:] = 1.0  # a point measured twice in one view counts once
+    return np.rint((m.T @ m).toarray()).astype(np.int64)
+
+
+def _pair_counts(rows, n_points: int, nv: int) -> np.ndarray:
+    """:func:`_shared_counts` of the accepted (not yet geometry-checked) rows of
+    :func:`_measure`."""
+    pv = [(p, v) for p, r, _, _, got in rows for v in [r] + [g[0] for g in got]]
+    point, view = (np.array(a, dtype=np.int64).reshape(-1) for a in zip(*pv)) if pv else (
+        np.zeros(0, np.int64), np.zeros(0, np.int64))
+    return _shared_counts(point, view, n_points, nv)
 
 
 def match_scenes(views: Sequence[View], dem: Dem, o: MatchOptions = MatchOptions(),
@@ -700,7 +708,7 @@ def match_scenes(views: Sequence[View], dem: Dem, o: MatchOptions = MatchOptions
     ``min_per_overlap`` tie points gets candidates from a grid three times denser inside it,
     spread evenly, and those are matched too. ``within`` (a function of ECEF (n, 3) -> mask)
     restricts the candidates, e.g. to where images exist."""
-    reach = o.template_m / 2 + 4 * o.coarse_spacing_m
+    reach = o.reach_m
 
     def restrict(c):
         if within is None:
@@ -715,7 +723,7 @@ def match_scenes(views: Sequence[View], dem: Dem, o: MatchOptions = MatchOptions
         cand = merge_candidates(cand, extra)
     nv = len(views)
     rows, attempts = _measure(views, dem, cand, o, progress)
-    counts = _pair_counts(rows, nv)
+    counts = _pair_counts(rows, len(cand.ids), nv)
     # overlap areas (where both views see the ground with room for a template) from a grid
     # three times denser, which also supplies the extra candidates
     fine = restrict(grid_candidates(views, dem, o.spacing_m / 3, reach, prefix="D",
@@ -758,7 +766,7 @@ def match_scenes(views: Sequence[View], dem: Dem, o: MatchOptions = MatchOptions
                 f"{len(short)} overlaps with fewer than {min_per_overlap} tie points")
         # level 2: overlaps still short (slivers) get points a third of that spacing around
         # their nodes
-        counts = _pair_counts(rows, nv)
+        counts = _pair_counts(rows, len(cand.ids), nv)
         still = [(i, j) for i, j in short if counts[i, j] < min_per_overlap]
         d = o.spacing_m / 9
         offsets = ((d, 0), (-d, 0), (0, d), (0, -d), (d, d), (-d, -d), (d, -d), (-d, d))

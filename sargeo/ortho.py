@@ -140,10 +140,6 @@ def geocode_tile(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
     return line, col, inc
 
 
-def _nodes(n: int, step: int) -> np.ndarray:
-    return np.unique(np.concatenate([np.arange(0, n, step), [n - 1]])).astype(np.int64)
-
-
 def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
                       step: int = 8, tolerance_px: float = 0.01, checks: int = 64,
                       rng=None):
@@ -156,7 +152,7 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
     if min(tile.rows, tile.cols) < 2 * step:
         line, col, _ = geocode_tile(model, grid, tile, dem)
         return line, col, 0.0
-    nr, nc = _nodes(tile.rows, step), _nodes(tile.cols, step)
+    nr, nc = kernels.node_indices(tile.rows, step), kernels.node_indices(tile.cols, step)
     rr, cc = np.meshgrid(tile.row0 + nr, tile.col0 + nc, indexing="ij")
     x, y = pixel_centres(grid.transform, rr.ravel(), cc.ravel())
     lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")

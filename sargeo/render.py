@@ -90,8 +90,7 @@ def _ground_block(model, dem, origin, l0, rows, c0, cols, step, tol_px, rng):
                          indexing="ij")
     ll, cc = ll.ravel(), cc.ravel()
     if step > 1 and rows > step and cols > step:
-        nr = np.unique(np.r_[np.arange(0, rows, step), rows - 1]).astype(np.int64)
-        nc = np.unique(np.r_[np.arange(0, cols, step), cols - 1]).astype(np.int64)
+        nr, nc = kernels.node_indices(rows, step), kernels.node_indices(cols, step)
         nl, ncc = np.meshgrid(l0 + nr.astype(float), c0 + nc.astype(float), indexing="ij")
         g = image_to_ground(model, nl.ravel(), ncc.ravel(), dem=dem)
         cosi = _cos_incidence(model, dem, nl.ravel(), ncc.ravel(), g.ecef, g.converged, origin)
@@ -110,8 +109,10 @@ def _ground_block(model, dem, origin, l0, rows, c0, cols, step, tol_px, rng):
             k = good[rng.integers(0, good.size, 48)]
             ex = image_to_ground(model, ll[k], cc[k], dem=dem)
             jac = np.stack([p[k + cols] - p[k], p[k + 1] - p[k]], -1)  # (n, 3, 2)
-            err_px = np.array([np.linalg.lstsq(j, e, rcond=None)[0]
-                               for j, e in zip(jac, ex.ecef - p[k])])
+            # the error in pixels: least squares on the local (line, column) ground steps
+            jtj = np.einsum("nki,nkj->nij", jac, jac)
+            jte = np.einsum("nki,nk->ni", jac, ex.ecef - p[k])
+            err_px = np.linalg.solve(jtj, jte[..., None])[..., 0]
             if not (ex.converged.all() and np.abs(err_px).max() <= tol_px):
                 if step > 2:  # denser nodes before falling back to the exact solution
                     return _ground_block(model, dem, origin, l0, rows, c0, cols, step // 2,
@@ -125,10 +126,9 @@ def _ground_block(model, dem, origin, l0, rows, c0, cols, step, tol_px, rng):
             ok[bad] = g.converged
             cosi[bad] = _cos_incidence(model, dem, ll[bad], cc[bad], g.ecef, g.converged,
                                        origin)
-        return ll, cc, p, ok, cosi
+        return p, ok, cosi
     g = image_to_ground(model, ll, cc, dem=dem)
-    return ll, cc, g.ecef, g.converged, _cos_incidence(model, dem, ll, cc, g.ecef, g.converged,
-                                                       origin)
+    return g.ecef, g.converged, _cos_incidence(model, dem, ll, cc, g.ecef, g.converged, origin)
 
 
 def render_amplitude(model: SensorModel, dem: Dem, origin_ecef, seed: int = 0,
@@ -152,8 +152,8 @@ def render_amplitude(model: SensorModel, dem: Dem, origin_ecef, seed: int = 0,
     cols = c1 - c0
     for a in range(l0, l1, block_rows):
         rows = min(block_rows, l1 - a)
-        _, _, p, ok, cosi = _ground_block(model, dem, origin, a, rows, c0, cols, step, tol_px,
-                                          check_rng)
+        p, ok, cosi = _ground_block(model, dem, origin, a, rows, c0, cols, step, tol_px,
+                                    check_rng)
         enu = (np.where(ok[:, None], p, origin) - origin) @ r0.T
         sigma0 = reflectivity(enu[:, 0], enu[:, 1], pattern_seed) * cosi ** 2
         speckle = rng.gamma(looks, 1.0 / looks, sigma0.size)

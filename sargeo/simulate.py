@@ -402,15 +402,11 @@ def truth_model(block: Block, k: int) -> SensorModel:
 def image_window(block: Block, k: int, area_m: float, margin_px: int = 400):
     """(line0, line1, column0, column1) of scene ``k`` that images the ``area_m`` square at the
     block centre (plus ``margin_px``), or None when the scene does not see it."""
+    from .match import Local, ground_nodes
     half = area_m / 2
     s = np.linspace(-half, half, 9)
     e, n = [a.ravel() for a in np.meshgrid(s, s)]
-    o = block_origin(block)
-    g = geodetic(o)[0]
-    flat = o + np.stack([e, n, np.zeros_like(e)], -1) @ enu_basis(g[0], g[1])
-    gg = geodetic(flat)
-    h = block_dem(block).sample_geodetic(np.degrees(gg[:, 1]), np.degrees(gg[:, 0]))
-    pts = geodetic_to_ecef(gg[:, 0], gg[:, 1], h)
+    pts = ground_nodes(Local.at(block_origin(block)), block_dem(block), e, n)
     m = truth_model(block, k)
     pr = m.ground_to_image(pts)
     im = block.scenes[k].image
@@ -471,23 +467,21 @@ def transfer_errors(block: Block, view_index, meas_point, meas_view, meas_line, 
     from .projection import image_to_ground
     dem = block_dem(block)
     err = np.full((meas_point.size, 2), np.nan)
-    first = {}
-    for k, p in enumerate(meas_point):
-        first.setdefault(int(p), k)
-    ref_rows = np.array(sorted(first.values()), int)
-    truth_ground = {}
+    points, ref_rows = np.unique(meas_point, return_index=True)
+    truth_ground = np.full((points.size, 3), np.nan)  # per point, in the order of ``points``
     for s in np.unique(meas_view[ref_rows]):
-        rows = ref_rows[meas_view[ref_rows] == s]
-        g = image_to_ground(truth_model(block, view_index[s]), meas_line[rows], meas_column[rows],
-                            dem=dem)
-        for r, x in zip(rows, g.ecef):
-            truth_ground[int(meas_point[r])] = x
+        sel = meas_view[ref_rows] == s
+        rows = ref_rows[sel]
+        truth_ground[sel] = image_to_ground(truth_model(block, view_index[s]), meas_line[rows],
+                                            meas_column[rows], dem=dem).ecef
     err[ref_rows] = 0.0
+    is_ref = np.zeros(meas_point.size, dtype=bool)
+    is_ref[ref_rows] = True
     for s in np.unique(meas_view):
-        rows = np.array([k for k in np.flatnonzero(meas_view == s) if k not in set(ref_rows)], int)
+        rows = np.flatnonzero((meas_view == s) & ~is_ref)
         if rows.size == 0:
             continue
-        pts = np.array([truth_ground[int(meas_point[k])] for k in rows])
+        pts = truth_ground[np.searchsorted(points, meas_point[rows])]
         pr = truth_model(block, view_index[s]).ground_to_image(pts)
         err[rows, 0] = meas_line[rows] - pr.line
         err[rows, 1] = meas_column[rows] - pr.column

@@ -73,7 +73,7 @@ def pair():
              for sc, im in zip(b.scenes, images)]
     dem = simulate.block_dem(b)
     o = match.MatchOptions(spacing_m=25.0)
-    cand = match.grid_candidates(views, dem, o.spacing_m, o.template_m / 2 + 8)
+    cand = match.grid_candidates(views, dem, o.spacing_m, o.reach_m)
     res = match.match_block(views, dem, cand, o)
     return b, views, dem, res
 
