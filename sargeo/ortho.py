@@ -85,12 +85,33 @@ def footprint(model: SensorModel, dem: Optional[Dem], samples: int = 40):
     return lon, lat
 
 
+def snap_grid(crs, resolution: float, bounds) -> OutputGrid:
+    """A north-up grid in ``crs`` whose pixel edges lie on multiples of ``resolution`` and
+    which covers ``bounds`` (xmin, ymin, xmax, ymax). Bounds already on the lattice (within
+    1e-9 pixel) are kept as they are, so a grid's own bounds give that grid back."""
+    from rasterio.transform import from_origin
+    if not (isinstance(resolution, (int, float)) and math.isfinite(resolution)
+            and resolution > 0):
+        raise InputError("--resolution", "value", "a positive number of metres", got=resolution)
+    xmin, ymin, xmax, ymax = (float(v) for v in bounds)
+    if not all(math.isfinite(v) for v in (xmin, ymin, xmax, ymax)):
+        raise InputError("--bounds", "value", "finite numbers", got=bounds)
+    if not (xmax > xmin and ymax > ymin):
+        raise InputError("--bounds", "value", "xmin < xmax and ymin < ymax", got=bounds)
+    eps = 1e-9
+    x0 = math.floor(xmin / resolution + eps) * resolution
+    y1 = math.ceil(ymax / resolution - eps) * resolution
+    width = max(1, int(math.ceil((xmax - x0) / resolution - eps)))
+    height = max(1, int(math.ceil((y1 - ymin) / resolution - eps)))
+    return OutputGrid(crs, from_origin(x0, y1, resolution, resolution), width, height)
+
+
 def output_grid(model: SensorModel, dem: Optional[Dem], resolution: float, crs="auto",
                 bounds=None) -> OutputGrid:
     """The output grid: ``crs`` ('auto' = UTM zone of the footprint), pixel edges on multiples
     of ``resolution``, ``bounds`` (xmin, ymin, xmax, ymax in the output CRS) or the footprint."""
-    from rasterio.transform import from_origin
-    if not resolution > 0:
+    if not (isinstance(resolution, (int, float)) and math.isfinite(resolution)
+            and resolution > 0):
         raise InputError("--resolution", "value", "a positive number of metres", got=resolution)
     lon, lat = footprint(model, dem)
     if lon.size == 0:
@@ -104,14 +125,7 @@ def output_grid(model: SensorModel, dem: Optional[Dem], resolution: float, crs="
     if bounds is None:
         x, y = transform_xy(lon, lat, "EPSG:4326", out_crs)
         bounds = (x.min(), y.min(), x.max(), y.max())
-    xmin, ymin, xmax, ymax = bounds
-    if not (xmax > xmin and ymax > ymin):
-        raise InputError("--bounds", "value", "xmin < xmax and ymin < ymax", got=bounds)
-    xmin = math.floor(xmin / resolution) * resolution
-    ymax = math.ceil(ymax / resolution) * resolution
-    width = int(math.ceil((xmax - xmin) / resolution))
-    height = int(math.ceil((ymax - ymin) / resolution))
-    return OutputGrid(out_crs, from_origin(xmin, ymax, resolution, resolution), width, height)
+    return snap_grid(out_crs, resolution, bounds)
 
 
 def geocode_tile(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
@@ -308,7 +322,7 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
     import cv2
     valid = np.isfinite(line)
     shape = line.shape
-    complex_src = np.issubdtype(np.dtype(src.dtypes[0]), np.complexfloating)
+    complex_src = is_complex_dtype(src.dtypes[0])
     out_dtype = np.complex64 if complex_src and not amplitude else np.float32
     out = np.full((len(bands),) + shape, np.nan, dtype=out_dtype)
     if not valid.any():
@@ -384,27 +398,44 @@ def coverage(model: SensorModel, grid: OutputGrid, dem: Dem, samples: int = 64):
     return frac, dem_cov
 
 
-def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, out_path,
-                 resampling: str = "bilinear", layers=(), amplitude: bool = False,
-                 tile_size: int = 512, tags: Optional[dict] = None, multilook: bool = False,
-                 exact: bool = False, compress: str = "deflate",
-                 progress: Optional[Callable] = None) -> OrthoSummary:
-    """Write the orthoimage of ``raster_path`` on ``grid`` to ``out_path`` (tiled, compressed
-    GeoTIFF with overviews, NaN nodata), atomically. ``layers``: extra bands ``lut`` (line and
-    column) and ``incidence`` (local incidence angle, deg)."""
-    import rasterio
-    from rasterio.enums import Resampling
-    from .io.atomic import atomic_path
-    if resampling not in RESAMPLING:
-        raise InputError("--resampling", "value", "one of " + ", ".join(RESAMPLING),
-                         got=resampling)
-    if compress not in COMPRESSION:
-        raise InputError("--compress", "value", "one of " + ", ".join(COMPRESSION), got=compress)
-    for layer in layers:
-        if layer not in LAYERS:
-            raise InputError("--layers", "layer", "names among " + ", ".join(LAYERS), got=layer)
-    im = model.scene.image
+@dataclass(frozen=True)
+class OrthoOptions:
+    """How a scene is orthorectified: resampling, extra layers, amplitude of complex input,
+    multilooking, exact geometry, output tile size and compression (SPEC section 9)."""
+
+    resampling: str = "bilinear"
+    layers: tuple = ()
+    amplitude: bool = False
+    multilook: bool = False
+    exact: bool = False
+    tile_size: int = 512
+    compress: str = "deflate"
+
+    def __post_init__(self):
+        if self.resampling not in RESAMPLING:
+            raise InputError("--resampling", "value", "one of " + ", ".join(RESAMPLING),
+                             got=self.resampling)
+        if self.compress not in COMPRESSION:
+            raise InputError("--compress", "value", "one of " + ", ".join(COMPRESSION),
+                             got=self.compress)
+        for layer in self.layers:
+            if layer not in LAYERS:
+                raise InputError("--layers", "layer", "names among " + ", ".join(LAYERS),
+                                 got=layer)
+        if not (isinstance(self.tile_size, int) and 16 <= self.tile_size <= 8192):
+            raise InputError("--tile-size", "value", "an integer from 16 to 8192 pixels",
+                             got=self.tile_size)
+
+
+def is_complex_dtype(name: str) -> bool:
+    """True for GDAL complex types as rasterio names them (complex64, complex_int16, ...)."""
+    return str(name).startswith("complex")
+
+
+def open_source(raster_path, scene):
+    """The scene's image, opened with rasterio, its size checked against the scene."""
     import warnings
+    import rasterio
     try:
         with warnings.catch_warnings():
             # radar-geometry images have no map georeferencing, by design
@@ -413,76 +444,144 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
     except rasterio.errors.RasterioIOError as exc:
         raise InputError(raster_path, "(file)", "a readable raster",
                          got=str(exc).split("\n")[0]) from None
-    with src:
-        if (src.height, src.width) != (im.lines, im.columns):
-            raise InputError(raster_path, "size", f"{im.lines} lines x {im.columns} columns as "
-                             "the scene says", got=f"{src.height} x {src.width}")
-        bands = list(range(1, src.count + 1))
-        complex_src = np.issubdtype(np.dtype(src.dtypes[0]), np.complexfloating)
-        dtype = "complex64" if complex_src and not amplitude else "float32"
-        n_out = (len(bands) + (2 if "lut" in layers else 0) + (1 if "incidence" in layers else 0)
-                 + (1 if "mask" in layers else 0))
-        if dtype == "complex64" and n_out > len(bands):
-            raise InputError("--layers", "layers", "--amplitude with complex input (layers are real)")
-        descriptions = [src.descriptions[b - 1] or f"band {b}" for b in bands]
-        if "lut" in layers:
-            descriptions += ["line", "column"]
-        if "incidence" in layers:
-            descriptions += ["local_incidence_deg"]
-        if "mask" in layers:
-            descriptions += ["layover_shadow (0 visible, 1 layover, 2 shadow, 3 both)"]
-        profile = dict(driver="GTiff", width=grid.width, height=grid.height, count=n_out,
-                       dtype=dtype, crs=grid.crs.to_wkt(), transform=grid.transform,
-                       nodata=float("nan") if dtype == "float32" else None, tiled=True,
-                       blockxsize=256, blockysize=256, num_threads="ALL_CPUS",
-                       BIGTIFF="IF_SAFER", **COMPRESSION[compress])
-        tiles = list(grid.tiles(tile_size))
-        data_px = foot_px = 0
-        max_err = 0.0
-        if coverage(model, grid, dem)[0] == 0.0:
-            raise InputError(out_path, "footprint", "output pixels inside the image footprint "
-                             "(the grid, the image and the DEM do not overlap)")
-        # GDAL's block cache defaults to 5 % of RAM; bound it so memory does not grow with
-        # the output size
-        with atomic_path(out_path, suffix=".tif") as tmp, rasterio.Env(GDAL_CACHEMAX=256):
-            with rasterio.open(tmp, "w", **profile) as dst:
-                from rasterio.windows import Window
-                for k, tile in enumerate(tiles):
-                    mask = None
-                    if not exact and "incidence" not in layers and "mask" not in layers:
-                        line, col, err = geocode_tile_fast(model, grid, tile, dem)
-                        inc = None
-                        max_err = max(max_err, err)
-                    elif "mask" in layers:
-                        line, col, (inc, mask) = geocode_tile(
-                            model, grid, tile, dem, want_incidence="incidence" in layers,
-                            want_mask=True)
-                    else:
-                        line, col, inc = geocode_tile(model, grid, tile, dem,
-                                                      want_incidence="incidence" in layers)
-                    img = remap_tile(src, bands, line, col, resampling, amplitude, multilook)
-                    extra = []
-                    if "lut" in layers:
-                        extra += [line.astype(np.float32), col.astype(np.float32)]
-                    if "incidence" in layers:
-                        extra.append(inc.astype(np.float32))
-                    if "mask" in layers:
-                        extra.append(mask.astype(np.float32))
-                    block = np.concatenate([img, np.stack(extra)]) if extra else img
-                    dst.write(block.astype(dtype),
-                              window=Window(tile.col0, tile.row0, tile.cols, tile.rows))
-                    valid = np.isfinite(line)
-                    foot_px += int(valid.sum())
-                    data_px += int(np.isfinite(img[0]).sum()) if img.size else 0
-                    if progress is not None:
-                        progress(k + 1, len(tiles))
-                for i, d in enumerate(descriptions, start=1):
-                    dst.set_band_description(i, d)
-                dst.update_tags(**(tags or {}))
-                levels = [f for f in (2, 4, 8, 16, 32, 64) if max(grid.width, grid.height) / f >= 256]
-                if levels:
-                    dst.build_overviews(levels, Resampling.average)
-                    dst.update_tags(ns="rio_overview", resampling="average")
-    if not exact:
-        log.info("interpolated geometry: largest checked interpolation error %.4f px", max_err)
-    return OrthoSummary(grid, data_px, foot_px, max_err)
+    im = scene.image
+    if (src.height, src.width) != (im.lines, im.columns):
+        src.close()
+        raise InputError(raster_path, "size", f"{im.lines} lines x {im.columns} columns as "
+                         "the scene says", got=f"{src.height} x {src.width}")
+    return src
+
+
+@dataclass(frozen=True)
+class BandLayout:
+    """The bands of an ortho: image bands, then the requested layers; ``dtype`` float32 or
+    complex64."""
+
+    descriptions: tuple
+    image_bands: int
+    dtype: str
+
+    @property
+    def count(self) -> int:
+        return len(self.descriptions)
+
+
+def band_layout(src, options: OrthoOptions) -> BandLayout:
+    complex_src = is_complex_dtype(src.dtypes[0])
+    dtype = "complex64" if complex_src and not options.amplitude else "float32"
+    desc = [src.descriptions[b] or f"band {b + 1}" for b in range(src.count)]
+    if "lut" in options.layers:
+        desc += ["line", "column"]
+    if "incidence" in options.layers:
+        desc += ["local_incidence_deg"]
+    if "mask" in options.layers:
+        desc += ["layover_shadow (0 visible, 1 layover, 2 shadow, 3 both)"]
+    if dtype == "complex64" and len(desc) > src.count:
+        raise InputError("--layers", "layers", "--amplitude with complex input (layers are real)")
+    return BandLayout(tuple(desc), src.count, dtype)
+
+
+#: radar pixels from the image border over which the mosaic score of a scene rises to full
+EDGE_PX = 64.0
+
+
+def mosaic_score(line, col, image, flat_sign: float, mask=None):
+    """The mosaic rule's score of every pixel (see README, "The mosaic"): the number of radar
+    samples per output pixel, |d(line, column) / d(row, col)|, the finest local ground
+    resolution winning (Small 2012's local resolution weighting), scaled down linearly within
+    :data:`EDGE_PX` radar pixels of the image border so seams stay off the image edges.
+    Pixels where the map -> image mapping folds (its Jacobian has the opposite sign to that of
+    flat ground: layover), or that the mask calls layover or shadow, get a negative score;
+    NaN where there is no data."""
+    dl_dr, dl_dc = np.gradient(line)
+    dc_dr, dc_dc = np.gradient(col)
+    det = (dl_dr * dc_dc - dl_dc * dc_dr) * flat_sign
+    n = np.abs(det)
+    edge = np.minimum.reduce([line + 0.5, image.lines - 0.5 - line, col + 0.5,
+                              image.columns - 0.5 - col])
+    score = n * np.clip(edge / EDGE_PX, 1.0 / EDGE_PX, 1.0)
+    data = np.isfinite(line)
+    score = np.where(data & ~np.isfinite(score), 1e-9, score)   # data at the footprint rim
+    bad = data & (det < 0)
+    if mask is not None:
+        bad |= data & (mask > 0)
+    score = np.where(bad, -np.abs(score) - 1e-9, score)
+    return np.where(data, score, np.nan).astype(np.float32)
+
+
+def flat_jacobian_sign(model: SensorModel, grid: OutputGrid, height_m: float) -> float:
+    """Sign of d(line, column) / d(row, col) over flat ground at the scene centre: the sign
+    of an unfolded mapping (mirror-imaged between left and right looks, east and west
+    flights)."""
+    im = model.scene.image
+    c = image_to_ground(model, [im.lines / 2], [im.columns / 2], height=height_m).ecef
+    lon, lat, _ = from_ecef(c)
+    x, y = transform_xy(lon, lat, "EPSG:4326", grid.crs)
+    r = grid.resolution
+    xs = np.array([x[0], x[0] + r, x[0]])
+    ys = np.array([y[0], y[0], y[0] - r])           # +col is east, +row is south
+    lo, la = transform_xy(xs, ys, grid.crs, "EPSG:4326")
+    p = model.ground_to_image(geodetic_to_ecef(np.radians(la), np.radians(lo),
+                                               np.full(3, height_m)))
+    det = ((p.line[2] - p.line[0]) * (p.column[1] - p.column[0])
+           - (p.line[1] - p.line[0]) * (p.column[2] - p.column[0]))
+    return 1.0 if det >= 0 else -1.0
+
+
+@dataclass(frozen=True)
+class TileResult:
+    """One rendered output tile: ``data`` (bands, rows, cols) as the layout says, the mosaic
+    ``score`` (rows, cols) and the largest checked interpolation error (px)."""
+
+    data: np.ndarray
+    score: np.ndarray
+    max_error_px: float
+
+
+def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: OutputGrid,
+                tile: Tile, options: OrthoOptions, flat_sign: float = 1.0) -> TileResult:
+    """Geometry, resampling and layers of one tile of ``grid``: everything an ortho tile
+    holds, computed from the tile alone (so any tile can be computed anywhere, in any order,
+    with the same result)."""
+    err = 0.0
+    mask = inc = None
+    if not options.exact and "incidence" not in options.layers and "mask" not in options.layers:
+        line, col, err = geocode_tile_fast(model, grid, tile, dem)
+    elif "mask" in options.layers:
+        line, col, (inc, mask) = geocode_tile(model, grid, tile, dem,
+                                              want_incidence="incidence" in options.layers,
+                                              want_mask=True)
+    else:
+        line, col, inc = geocode_tile(model, grid, tile, dem,
+                                      want_incidence="incidence" in options.layers)
+    bands = list(range(1, layout.image_bands + 1))
+    img = remap_tile(src, bands, line, col, options.resampling, options.amplitude,
+                     options.multilook)
+    extra = []
+    if "lut" in options.layers:
+        extra += [line.astype(np.float32), col.astype(np.float32)]
+    if "incidence" in options.layers:
+        extra.append(inc.astype(np.float32))
+    if "mask" in options.layers:
+        extra.append(mask.astype(np.float32))
+    data = np.concatenate([img, np.stack(extra)]) if extra else img
+    score = mosaic_score(line, col, model.scene.image, flat_sign, mask)
+    score[~np.isfinite(img[0])] = np.nan
+    return TileResult(data.astype(layout.dtype, copy=False), score, err)
+
+
+def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, out_path,
+                 resampling: str = "bilinear", layers=(), amplitude: bool = False,
+                 tile_size: int = 512, tags: Optional[dict] = None, multilook: bool = False,
+                 exact: bool = False, compress: str = "deflate",
+                 progress: Optional[Callable] = None) -> OrthoSummary:
+    """Write the orthoimage of ``raster_path`` on ``grid`` to ``out_path`` as a Cloud
+    Optimized GeoTIFF (tiled, overviews, NaN nodata), atomically. ``layers``: extra bands
+    ``lut`` (line and column), ``incidence`` (local incidence angle, deg) and ``mask``
+    (layover/shadow). The same tile computation as the block production
+    (:mod:`sargeo.production`), run in this process."""
+    from .production import single_scene_ortho
+    options = OrthoOptions(resampling, tuple(layers), amplitude, multilook, exact, tile_size,
+                           compress)
+    return single_scene_ortho(model, raster_path, dem, grid, out_path, options, tags or {},
+                              progress)

@@ -1,0 +1,114 @@
+"""Where tasks run: in this process, or on dask.distributed (a LocalCluster started here, or a
+running scheduler whose workers see the same paths). Both yield results as tasks finish, so
+the caller records progress and finished tiles as they come.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from typing import Callable, Iterable, Iterator
+
+from ..errors import InputError
+
+log = logging.getLogger(__name__)
+
+
+class SerialExecutor:
+    """Runs every task here, in order (the compiled kernels use every core)."""
+
+    workers = 1
+
+    def run(self, fn: Callable, shared, items: Iterable[tuple], key=None) -> Iterator:
+        for it in items:
+            yield fn(shared, *it)
+
+    def close(self):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class DaskExecutor:
+    """Runs tasks on dask.distributed: one task per item, at most ``in_flight`` submitted at
+    a time (so a block of 100,000 tiles does not flood the scheduler), each retried up to
+    ``retries`` times when its worker is lost. The shared argument (the job) is scattered to
+    every worker once."""
+
+    def __init__(self, workers: int = 0, scheduler: str = None, retries: int = 3,
+                 in_flight: int = 0, timeout_s: float = 15.0):
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError:  # pragma: no cover - a dependency
+            raise InputError("--workers", "dask", "dask[distributed] installed") from None
+        self.cluster = None
+        self.retries = retries
+        if scheduler:
+            try:
+                self.client = Client(scheduler, timeout=f"{timeout_s}s")
+            except (OSError, TimeoutError) as exc:
+                raise InputError("--scheduler", "address", "a reachable dask scheduler",
+                                 got=f"{scheduler} ({type(exc).__name__})") from None
+            self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
+        else:
+            n = workers or os.cpu_count() or 1
+            # one thread per worker; the compiled kernels and BLAS must not oversubscribe
+            env = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+                   "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                        dashboard_address=None, env=env,
+                                        silence_logs=logging.ERROR)
+            self.client = Client(self.cluster)
+            self.workers = n
+        self.in_flight = in_flight or max(64, 8 * self.workers)
+
+    def run(self, fn: Callable, shared, items: Iterable[tuple], key=None) -> Iterator:
+        from dask.distributed import as_completed
+        shared_f = self.client.scatter(shared, broadcast=True)
+        it = iter(items)
+        ac = as_completed()
+
+        def submit_next():
+            try:
+                args = next(it)
+            except StopIteration:
+                return False
+            kw = {} if key is None else {"key": key(*args)}
+            ac.add(self.client.submit(fn, shared_f, *args, retries=self.retries, pure=False,
+                                      **kw))
+            return True
+
+        for _ in range(self.in_flight):
+            if not submit_next():
+                break
+        for fut in ac:
+            res = fut.result()
+            fut.release()
+            submit_next()
+            yield res
+
+    def close(self):
+        try:
+            self.client.close()
+        finally:
+            if self.cluster is not None:
+                self.cluster.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def make_executor(workers=None, scheduler=None):
+    """In this process when ``workers`` is 0 (or None without a scheduler), else dask."""
+    if scheduler:
+        return DaskExecutor(scheduler=scheduler)
+    if not workers:
+        return SerialExecutor()
+    return DaskExecutor(workers=workers)

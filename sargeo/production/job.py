@@ -1,0 +1,156 @@
+"""A block ortho job as a value: the scenes, the grid, the options and where tiles go; and the
+tasks it consists of (one per scene and output tile), computable on any worker that sees the
+same paths.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from ..ortho import OrthoOptions, OutputGrid, Tile, band_layout, open_source, render_tile
+
+log = logging.getLogger(__name__)
+
+#: the internal last band of every scene tile file: the mosaic score (not in the outputs)
+SCORE_BAND = "mosaic_score"
+
+
+@dataclass(frozen=True)
+class DemSource:
+    """How a worker gets the DEM: a path (read once per worker process) and the geoid offset;
+    or, in this process only, the Dem itself."""
+
+    path: Optional[str]
+    geoid_offset_m: float = 0.0
+    dem: object = field(default=None, compare=False, repr=False)
+
+    def load(self):
+        if self.dem is not None:
+            return self.dem
+        from ..io.raster import read_dem
+        return read_dem(self.path, geoid_offset_m=self.geoid_offset_m)
+
+    def __getstate__(self):
+        # a Dem in memory stays in this process; workers read the file
+        state = dict(self.__dict__)
+        if state["path"] is not None:
+            state["dem"] = None
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+
+
+@dataclass(frozen=True)
+class OrthoJob:
+    """Everything a worker needs to compute any tile of a block: picklable, small (scene
+    metadata, not images or DEM)."""
+
+    models: tuple               # SensorModel per scene, orientation applied
+    rasters: tuple              # image path per scene
+    dem: DemSource
+    grid: OutputGrid            # the block grid
+    windows: tuple              # SceneWindow per scene
+    options: OrthoOptions
+    work_dir: str               # tiles go to work_dir/tiles/<scene id>/
+    flat_signs: tuple = ()
+
+    @property
+    def scenes(self) -> tuple:
+        return tuple(m.scene for m in self.models)
+
+    @property
+    def key(self) -> str:
+        """A digest of what determines the tiles' content (for --resume)."""
+        h = hashlib.sha256()
+        for sc, r in zip(self.scenes, self.rasters):
+            st = os.stat(r)
+            h.update(f"{sc.id}|{sc.source}|{r}|{st.st_size}|{st.st_mtime_ns}".encode())
+            from ..io.scene_json import scene_to_dict
+            h.update(json.dumps(scene_to_dict(sc), sort_keys=True, default=str).encode())
+        for m in self.models:
+            h.update(repr((m.kind, m.correction)).encode())
+        if self.dem.path is not None:
+            st = os.stat(self.dem.path)
+            h.update(f"{Path(self.dem.path).resolve()}|{st.st_size}|{st.st_mtime_ns}".encode())
+        h.update(f"{self.dem.geoid_offset_m}|{self.options}".encode())
+        g = self.grid
+        h.update(f"{g.crs.to_wkt()}|{tuple(g.transform)}|{g.width}|{g.height}".encode())
+        return h.hexdigest()[:32]
+
+    def tile_path(self, scene_index: int, tile: Tile) -> Path:
+        sid = self.scenes[scene_index].id
+        return Path(self.work_dir) / "tiles" / _safe(sid) / f"r{tile.row0:07d}_c{tile.col0:07d}.tif"
+
+    def tasks(self):
+        """(scene index, block tile) of every tile to compute, scene by scene."""
+        return [(w.index, t) for w in self.windows for t in w.tiles]
+
+
+def _safe(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
+
+
+# per worker process: the DEM of the job it works on (read once, not once per task)
+_DEM: dict = {}
+
+
+def _dem(job: OrthoJob):
+    key = (job.dem.path, job.dem.geoid_offset_m, id(job.dem.dem))
+    if key not in _DEM:
+        _DEM.clear()
+        _DEM[key] = job.dem.load()
+    return _DEM[key]
+
+
+def compute_tile(job: OrthoJob, scene_index: int, tile: Tile) -> dict:
+    """Compute one (scene, block tile) and write its tile file atomically; returns a small
+    record (pixels, data pixels, largest checked interpolation error, seconds)."""
+    t0 = time.perf_counter()
+    dem = _dem(job)
+    model = job.models[scene_index]
+    window = job.windows[scene_index]
+    grid = window.grid(job.grid)
+    src = open_source(job.rasters[scene_index], model.scene)
+    with src:
+        layout = band_layout(src, job.options)
+        res = render_tile(model, src, layout, dem, grid, window.local(tile), job.options,
+                          job.flat_signs[scene_index] if job.flat_signs else 1.0)
+    from ..io.cog import write_tile
+    data = np.concatenate([res.data, res.score[None].astype(res.data.dtype)])
+    write_tile(job.tile_path(scene_index, tile), data)
+    return dict(scene=scene_index, row0=tile.row0, col0=tile.col0,
+                pixels=tile.rows * tile.cols,
+                data_pixels=int(np.isfinite(res.score).sum()),
+                footprint_pixels=int(np.isfinite(res.data[0].real).sum()) if res.data.size else 0,
+                max_error_px=res.max_error_px, seconds=time.perf_counter() - t0)
+
+
+def scene_layout(job: OrthoJob, scene_index: int):
+    src = open_source(job.rasters[scene_index], job.scenes[scene_index])
+    with src:
+        return band_layout(src, job.options)
+
+
+def assemble_scene(job: OrthoJob, scene_index: int, out_path, tags: dict,
+                   threads: str = "ALL_CPUS") -> str:
+    """The per-scene COG from its tile files (the scene window of the block grid)."""
+    from ..io.cog import write_cog_from_tiles
+    w = job.windows[scene_index]
+    grid = w.grid(job.grid)
+    layout = scene_layout(job, scene_index)
+    tiles = [(job.tile_path(scene_index, t), t.row0 - w.row0, t.col0 - w.col0, t.rows, t.cols)
+             for t in w.tiles]
+    write_cog_from_tiles(out_path, grid.width, grid.height, grid.crs.to_wkt(), grid.transform,
+                         layout.dtype, layout.descriptions, tiles, job.options.compress, tags,
+                         threads=threads)
+    return str(out_path)

@@ -1,0 +1,229 @@
+"""The block mosaic: per output pixel the scene the mosaic rule prefers, feathered across the
+seams, optionally radiometrically balanced; assembled tile by tile from the scene tile files.
+
+The rule (README, "The mosaic"): among the scenes with data at a pixel, those whose mapping
+does not fold there (no layover; no layover or shadow by the mask where it is computed) come
+first; among them the highest score wins, the score being the number of radar samples per
+output pixel (the finest local ground resolution: Small 2012, local resolution weighting),
+lowered within 64 radar pixels of each image border. Seams are where the winner changes; a
+seam is feathered over ``feather_px`` output pixels (linear weights across it, each side
+``feather_px / 2``); away from seams, and wherever one scene alone has data, the mosaic pixel
+is that scene's ortho pixel (times its gain with ``balance``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..ortho import EDGE_PX, Tile  # noqa: F401 (EDGE_PX: the rule, documented here)
+
+
+def _read_region(job, scene_index: int, r0: int, c0: int, rows: int, cols: int, bands):
+    """Bands (1-based) of scene ``scene_index`` over block pixels [r0, r0+rows) x
+    [c0, c0+cols), from its tile files; NaN where it has none."""
+    from rasterio.windows import Window
+    from ..io.cog import read_tile
+    w = job.windows[scene_index]
+    dtype = np.complex64 if job_dtype(job, scene_index) == "complex64" else np.float32
+    out = np.full((len(bands), rows, cols), np.nan, dtype=dtype)
+    for t in w.tiles:
+        rr0, rr1 = max(r0, t.row0), min(r0 + rows, t.row0 + t.rows)
+        cc0, cc1 = max(c0, t.col0), min(c0 + cols, t.col0 + t.cols)
+        if rr1 <= rr0 or cc1 <= cc0:
+            continue
+        win = Window(cc0 - t.col0, rr0 - t.row0, cc1 - cc0, rr1 - rr0)
+        out[:, rr0 - r0:rr1 - r0, cc0 - c0:cc1 - c0] = read_tile(job.tile_path(scene_index, t),
+                                                                   bands, win)
+    return out
+
+
+_LAYOUTS: dict = {}
+
+
+def job_layout(job, scene_index: int):
+    key = (job.work_dir, scene_index, job.rasters[scene_index])
+    if key not in _LAYOUTS:
+        from .job import scene_layout
+        _LAYOUTS[key] = scene_layout(job, scene_index)
+    return _LAYOUTS[key]
+
+
+def job_dtype(job, scene_index: int) -> str:
+    return job_layout(job, scene_index).dtype
+
+
+def scenes_at(job, tile: Tile, halo: int = 0):
+    """Indices of the scenes with a tile file within ``halo`` pixels of ``tile``."""
+    out = []
+    for w in job.windows:
+        if any(t.row0 < tile.row0 + tile.rows + halo and t.row0 + t.rows > tile.row0 - halo
+               and t.col0 < tile.col0 + tile.cols + halo and t.col0 + t.cols > tile.col0 - halo
+               for t in w.tiles):
+            out.append(w.index)
+    return out
+
+
+def _gather(job, tile: Tile, halo: int):
+    """(scene indices, values (n, bands, R, C), scores (n, R, C), region origin) over the
+    tile grown by ``halo`` (clipped to the grid)."""
+    g = job.grid
+    r0, c0 = max(tile.row0 - halo, 0), max(tile.col0 - halo, 0)
+    r1 = min(tile.row0 + tile.rows + halo, g.height)
+    c1 = min(tile.col0 + tile.cols + halo, g.width)
+    idx = scenes_at(job, tile, halo)
+    vals, scores = [], []
+    for s in idx:
+        nb = job_layout(job, s).image_bands
+        a = _read_region(job, s, r0, c0, r1 - r0, c1 - c0,
+                         list(range(1, nb + 1)) + [job_layout(job, s).count + 1])
+        vals.append(a[:nb])
+        scores.append(a[nb].real.astype(np.float32))
+    return idx, vals, scores, (r0, c0, r1, c1)
+
+
+def winners(scores) -> np.ndarray:
+    """Per pixel the position (in ``scores``) of the winning scene, -1 where none has data:
+    the highest positive score; where no score is positive (layover everywhere), the
+    largest magnitude."""
+    s = np.stack(scores)
+    has = np.isfinite(s)
+    good = np.where(has & (s > 0), s, -np.inf)
+    w = np.argmax(good, axis=0)
+    none_good = ~np.isfinite(np.max(good, axis=0))
+    if none_good.any():
+        mag = np.where(has, np.abs(s), -np.inf)
+        w = np.where(none_good, np.argmax(mag, axis=0), w)
+    return np.where(has.any(axis=0), w, -1)
+
+
+def _signed_distance(region: np.ndarray) -> np.ndarray:
+    """Distance (px) of every pixel from the boundary of ``region``: positive inside, negative
+    outside, +-0.5 next to the boundary."""
+    import cv2
+    inside = cv2.distanceTransform(region.astype(np.uint8), cv2.DIST_L2, 5)
+    outside = cv2.distanceTransform((~region).astype(np.uint8), cv2.DIST_L2, 5)
+    return np.where(region, inside - 0.5, 0.5 - outside)
+
+
+def blend(vals, scores, feather_px: float, gains=None):
+    """Mosaic values (bands, R, C) and the winner positions (R, C) from the scenes' values and
+    scores over one region."""
+    win = winners(scores)
+    n = len(vals)
+    shape = win.shape
+    nb = vals[0].shape[0] if n else 0
+    out = np.full((nb,) + shape, np.nan, dtype=np.float32)
+    if n == 0:
+        return out, win
+    g = [1.0] * n if gains is None else list(gains)
+    if feather_px <= 0 or n == 1:
+        for k in range(n):
+            sel = win == k
+            out[:, sel] = vals[k][:, sel] * g[k] if g[k] != 1.0 else vals[k][:, sel]
+        return out, win
+    acc = np.zeros((nb,) + shape)
+    wsum = np.zeros(shape)
+    contributors = np.zeros(shape, np.int32)
+    for k in range(n):
+        valid = np.isfinite(scores[k]) & np.isfinite(vals[k][0])
+        region = win == k
+        if not region.any() and not valid.any():
+            continue
+        w = np.clip(0.5 + _signed_distance(region) / feather_px, 0.0, 1.0) * valid
+        v = np.where(valid, vals[k] * g[k], 0.0)
+        acc += w * v
+        wsum += w
+        contributors += w > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mixed = (acc / wsum).astype(np.float32)
+    out = np.where(wsum > 0, mixed, np.nan).astype(np.float32)
+    # one contributor: exactly its value (no rounding through the weights)
+    single = contributors == 1
+    for k in range(n):
+        sel = single & (win == k)
+        if sel.any():
+            out[:, sel] = vals[k][:, sel] * g[k] if g[k] != 1.0 else vals[k][:, sel]
+    return out, win
+
+
+def mosaic_tile(job, tile: Tile, feather_px: float, gains, want_source: bool, out_path):
+    """Compute one mosaic tile (image bands, then ``source`` if asked) and write its tile file
+    atomically."""
+    from ..io.cog import write_tile
+    t0 = time.perf_counter()
+    halo = int(math.ceil(feather_px / 2)) + 1 if feather_px > 0 else 0
+    idx, vals, scores, (r0, c0, r1, c1) = _gather(job, tile, halo)
+    nb = job_layout(job, 0).image_bands
+    g = None if gains is None else [10 ** (gains[s] / 20.0) for s in idx]
+    if idx:
+        out, win = blend(vals, scores, feather_px, g)
+    else:
+        out = np.full((nb, r1 - r0, c1 - c0), np.nan, np.float32)
+        win = np.full((r1 - r0, c1 - c0), -1)
+    ys, xs = slice(tile.row0 - r0, tile.row0 - r0 + tile.rows), \
+        slice(tile.col0 - c0, tile.col0 - c0 + tile.cols)
+    data = out[:, ys, xs]
+    if want_source:
+        src = np.where(win[ys, xs] >= 0, np.asarray(idx + [0])[win[ys, xs]], -1)
+        src = np.where(src >= 0, src, np.nan).astype(np.float32)
+        data = np.concatenate([data, src[None]])
+    write_tile(out_path, np.ascontiguousarray(data, dtype=np.float32))
+    return dict(row0=tile.row0, col0=tile.col0, pixels=tile.rows * tile.cols,
+                data_pixels=int(np.isfinite(data[0]).sum()), seconds=time.perf_counter() - t0)
+
+
+def overlap_stats(job, tile: Tile, step: int = 2):
+    """Sums for the gain adjustment over one tile: for every pair of scenes with data and no
+    layover at the same pixels (every ``step``-th pixel), the count and the sum of their dB
+    differences (20 log10 of band 1, taken as amplitude)."""
+    idx, vals, scores, _ = _gather(job, tile, 0)
+    out = []
+    db = []
+    for v, s in zip(vals, scores):
+        a = np.abs(v[0][::step, ::step]).astype(np.float64)
+        ok = np.isfinite(a) & (a > 0) & np.isfinite(s[::step, ::step]) & (s[::step, ::step] > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            db.append(np.where(ok, 20 * np.log10(a), np.nan))
+    for i in range(len(idx)):
+        for j in range(i + 1, len(idx)):
+            both = np.isfinite(db[i]) & np.isfinite(db[j])
+            n = int(both.sum())
+            if n:
+                out.append((idx[i], idx[j], n, float((db[i][both] - db[j][both]).sum())))
+    return out
+
+
+def solve_gains(n_scenes: int, stats, min_pixels: int = 500) -> np.ndarray:
+    """One gain per scene (dB) by least squares on the pairwise mean differences
+    (g_i - g_j = -(mean dB_i - mean dB_j), weighted by the pixel count), the gains of each
+    connected set of scenes summing to zero."""
+    import scipy.sparse as sp
+    import scipy.sparse.csgraph as csg
+    pairs: dict = {}
+    for i, j, n, s in stats:
+        a = pairs.setdefault((i, j), [0, 0.0])
+        a[0] += n
+        a[1] += s
+    pairs = {k: v for k, v in pairs.items() if v[0] >= min_pixels}
+    gains = np.zeros(n_scenes)
+    if not pairs:
+        return gains
+    ij = np.array(list(pairs.keys()))
+    cnt = np.array([v[0] for v in pairs.values()], float)
+    mean = np.array([v[1] for v in pairs.values()]) / cnt
+    adj = sp.coo_matrix((np.ones(len(ij)), (ij[:, 0], ij[:, 1])), shape=(n_scenes,) * 2)
+    ncomp, label = csg.connected_components(adj, directed=False)
+    w = np.sqrt(cnt / cnt.max())
+    rows = len(ij) + ncomp
+    a = np.zeros((rows, n_scenes))
+    b = np.zeros(rows)
+    a[np.arange(len(ij)), ij[:, 0]] = w
+    a[np.arange(len(ij)), ij[:, 1]] = -w
+    b[:len(ij)] = -mean * w
+    for c in range(ncomp):
+        a[len(ij) + c, label == c] = 1.0
+    gains = np.linalg.lstsq(a, b, rcond=None)[0]
+    return gains

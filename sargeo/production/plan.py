@@ -1,0 +1,160 @@
+"""Planning a block ortho: one output grid for many scenes, and for each scene the window of
+that grid (whole output tiles) and the tiles its footprint touches.
+
+Every scene's window starts on the block's tile lattice, so the window, seen as a grid of its
+own, is tiled exactly as the block is: a single-scene ortho on that window computes the same
+tiles, pixel for pixel.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..geodesy import transform_xy, utm_crs
+from ..ortho import OutputGrid, Tile, footprint, snap_grid
+
+
+@dataclass(frozen=True)
+class SceneWindow:
+    """Where scene ``index`` lands on the block grid: its window (whole tiles, block pixels)
+    and the tiles (block pixel coordinates) its footprint touches, in row-major order."""
+
+    index: int
+    scene_id: str
+    row0: int
+    col0: int
+    rows: int
+    cols: int
+    tiles: tuple
+
+    def bounds(self, block: OutputGrid):
+        """(xmin, ymin, xmax, ymax) of the window's outer pixel edges."""
+        t = block.transform
+        return (t.c + self.col0 * t.a, t.f + (self.row0 + self.rows) * t.e,
+                t.c + (self.col0 + self.cols) * t.a, t.f + self.row0 * t.e)
+
+    def grid(self, block: OutputGrid) -> OutputGrid:
+        """The window as an output grid of its own (same CRS, resolution and pixel edges),
+        made from its bounds exactly as ``sargeo ortho --bounds`` makes a grid."""
+        return snap_grid(block.crs, block.resolution, self.bounds(block))
+
+    def local(self, tile: Tile) -> Tile:
+        """A block tile in the window's own pixel coordinates."""
+        return Tile(tile.row0 - self.row0, tile.col0 - self.col0, tile.rows, tile.cols)
+
+
+def footprint_xy(model, dem, crs):
+    """The image border on the DEM as (x, y) in ``crs``; empty arrays if it misses the
+    ground."""
+    lon, lat = footprint(model, dem)
+    if lon.size == 0:
+        return lon, lat
+    return transform_xy(lon, lat, "EPSG:4326", crs)
+
+
+def block_crs(models, dem, crs="auto"):
+    """The block's CRS: ``crs``, or with 'auto' the UTM zone all scene footprints share
+    (InputError naming the zones if they do not share one)."""
+    import pyproj
+    from ..geodesy import parse_crs
+    if not (isinstance(crs, str) and crs == "auto"):
+        return crs if isinstance(crs, pyproj.CRS) else parse_crs(crs)
+    zones = {}
+    for m in models:
+        lon, lat = footprint(m, dem)
+        if lon.size == 0:
+            raise InputError(m.scene.source or m.scene.id, "image",
+                             "an image whose border reaches the ground")
+        z = utm_crs(float(np.mean(lon)), float(np.mean(lat)))
+        zones.setdefault(z.name, (z, []))[1].append(m.scene.id)
+    if len(zones) > 1:
+        names = "; ".join(f"{k}: {', '.join(v[1][:3])}{' ...' if len(v[1]) > 3 else ''}"
+                          for k, v in zones.items())
+        raise InputError("--crs", "auto", "scenes in one UTM zone, or one --crs for the block",
+                         got=names)
+    return next(iter(zones.values()))[0]
+
+
+def block_grid(models, dem, resolution: float, crs="auto", bounds=None) -> OutputGrid:
+    """One grid for all ``models``: the block CRS, pixel edges on multiples of ``resolution``,
+    ``bounds`` or the union of the footprints."""
+    out_crs = block_crs(models, dem, crs)
+    if bounds is None:
+        xs, ys = [], []
+        for m in models:
+            x, y = footprint_xy(m, dem, out_crs)
+            xs.append(x)
+            ys.append(y)
+        x, y = np.concatenate(xs), np.concatenate(ys)
+        bounds = (x.min(), y.min(), x.max(), y.max())
+    return snap_grid(out_crs, resolution, bounds)
+
+
+def touched_tiles(x, y, grid: OutputGrid, tile_size: int) -> np.ndarray:
+    """Boolean (tile rows, tile cols) of the tiles of ``grid`` that the polygon (x, y) touches,
+    grown by one tile on every side (the polygon joins border samples by chords; the image
+    border bulges by far less than a tile between them)."""
+    import cv2
+    ntr = -(-grid.height // tile_size)
+    ntc = -(-grid.width // tile_size)
+    out = np.zeros((ntr, ntc), np.uint8)
+    if x.size == 0:
+        return out.astype(bool)
+    inv = ~grid.transform
+    col = (inv.a * x + inv.b * y + inv.c) / tile_size
+    row = (inv.d * x + inv.e * y + inv.f) / tile_size
+    # a polygon entirely off the grid touches nothing (even after growing)
+    if col.max() < -1 or row.max() < -1 or col.min() > ntc + 1 or row.min() > ntr + 1:
+        return out.astype(bool)
+    shift = 8
+    pts = np.round(np.stack([col, row], -1) * (1 << shift)).astype(np.int64)
+    pts = np.clip(pts, -(1 << 28), 1 << 28).astype(np.int32)
+    # fillPoly fills pixels whose centre is inside: shift by half a tile so that a tile is
+    # filled when the polygon covers its corner region; the outline catches thin slivers
+    pts -= (1 << shift) // 2
+    cv2.fillPoly(out, [pts], 1, lineType=cv2.LINE_8, shift=shift)
+    cv2.polylines(out, [pts], True, 1, thickness=1, lineType=cv2.LINE_8, shift=shift)
+    out = cv2.dilate(out, np.ones((3, 3), np.uint8))
+    return out.astype(bool)
+
+
+def scene_window(index: int, model, dem, grid: OutputGrid, tile_size: int) -> SceneWindow:
+    """The window of ``grid`` (whole tiles) and the touched tiles of one scene; ``tiles`` is
+    empty when its footprint misses the grid."""
+    x, y = footprint_xy(model, dem, grid.crs)
+    hit = touched_tiles(x, y, grid, tile_size)
+    sid = model.scene.id
+    if not hit.any():
+        return SceneWindow(index, sid, 0, 0, 0, 0, ())
+    tr, tc = np.nonzero(hit)
+    r0, c0 = int(tr.min()) * tile_size, int(tc.min()) * tile_size
+    r1 = min((int(tr.max()) + 1) * tile_size, grid.height)
+    c1 = min((int(tc.max()) + 1) * tile_size, grid.width)
+    tiles = tuple(Tile(int(r) * tile_size, int(c) * tile_size,
+                       min(tile_size, grid.height - int(r) * tile_size),
+                       min(tile_size, grid.width - int(c) * tile_size))
+                  for r, c in zip(tr, tc))
+    return SceneWindow(index, sid, r0, c0, r1 - r0, c1 - c0, tiles)
+
+
+def grid_tiles(grid: OutputGrid, tile_size: int):
+    """Every tile of ``grid`` in row-major order."""
+    return list(grid.tiles(tile_size))
+
+
+def grid_bounds(grid: OutputGrid):
+    """(xmin, ymin, xmax, ymax) of a north-up grid's outer pixel edges."""
+    t = grid.transform
+    return (t.c, t.f + grid.height * t.e, t.c + grid.width * t.a, t.f)
+
+
+def pixels_of(windows) -> int:
+    return int(sum(t.rows * t.cols for w in windows for t in w.tiles))
+
+
+def tile_count(grid: OutputGrid, tile_size: int) -> int:
+    return math.ceil(grid.height / tile_size) * math.ceil(grid.width / tile_size)
