@@ -88,24 +88,132 @@ def priors_from(args):
     return Priors(**vals)
 
 
-class Progress:
-    """A one-line progress bar on stderr."""
+def _number(kind, test, what):
+    """An argparse type: ``kind`` parsed, then ``test`` (finite always), else exit 2 naming
+    ``what`` was expected."""
+    import argparse
 
-    def __init__(self, command: str, unit: str):
+    def parse(text):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not (math.isfinite(v) and test(v)):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+        return v
+    parse.__name__ = what
+    return parse
+
+
+positive_float = _number(float, lambda v: v > 0, "a positive number")
+non_negative_float = _number(float, lambda v: v >= 0, "a number >= 0")
+finite_float = _number(float, lambda v: True, "a finite number")
+positive_int = _number(int, lambda v: v > 0, "a positive integer")
+non_negative_int = _number(int, lambda v: v >= 0, "an integer >= 0")
+
+
+def check_output_file(path, what="--out"):
+    """Fail fast (before any work) if ``path`` cannot be written: a folder, under a regular
+    file, or in a folder that does not accept new files."""
+    import os
+    import tempfile
+    from sargeo.errors import InputError
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(path, what, "a file path, not a folder")
+    parent = p.parent if str(p.parent) else Path(".")
+    for q in [parent, *parent.parents]:
+        if q.exists():
+            if not q.is_dir():
+                raise InputError(path, what, f"a path under a folder ({q} is a file)")
+            break
+    check_writable_folder(parent, what, path)
+
+
+def check_writable_folder(folder, what, shown=None):
+    """Create ``folder`` if needed and prove it accepts a new file (InputError otherwise)."""
+    import os
+    import tempfile
+    from sargeo.errors import InputError
+    folder = Path(folder)
+    shown = shown if shown is not None else folder
+    if folder.exists() and not folder.is_dir():
+        raise InputError(shown, what, "a folder (it is a file)")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".sargeo-write-test.", dir=folder)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise InputError(shown, what, "a location where files can be written",
+                         got=exc.strerror or type(exc).__name__) from None
+
+
+def check_free_space(folder, needed_bytes: int, what: str):
+    """InputError when the disk of ``folder`` has less free space than ``needed_bytes``."""
+    import shutil
+    from sargeo.errors import InputError
+    free = shutil.disk_usage(folder).free
+    if needed_bytes > free:
+        raise InputError(what, "size", f"an output that fits the {free / 1e9:.1f} GB free on "
+                         f"the disk of {folder}", got=f"about {needed_bytes / 1e9:.1f} GB")
+
+
+class Progress:
+    """Progress of long work on stderr: a one-line bar on a terminal; otherwise (piped,
+    logged) an INFO log line every ``every_s`` seconds and at the end. Silent when logging is
+    above INFO (``--quiet``)."""
+
+    def __init__(self, command: str, unit: str, every_s: float = 5.0):
         import sys
+        import time
         self.out = sys.stderr
         self.shown = False
         self.command, self.unit = command, unit
+        self.every_s = every_s
+        self.t0 = time.monotonic()
+        self.last = -1e9
+        self.tty = self.out.isatty()
+        _BARS.append(self)
 
-    def __call__(self, done, total):
-        if not self.out.isatty():
+    def __call__(self, done, total, extra: str = ""):
+        import time
+        if not log.isEnabledFor(logging.INFO):
             return
-        n = int(40 * done / total)
-        self.out.write(f"\rsargeo: {self.command} [{'#' * n}{'.' * (40 - n)}] {done}/{total} "
-                       f"{self.unit}")
-        self.out.flush()
-        self.shown = True
+        now = time.monotonic()
+        if self.tty:
+            n = int(40 * done / max(total, 1))
+            self.out.write(f"\rsargeo: {self.command} [{'#' * n}{'.' * (40 - n)}] {done}/{total} "
+                           f"{self.unit}{extra}")
+            self.out.flush()
+            self.shown = True
+            return
+        if now - self.last >= self.every_s or done == total:
+            self.last = now
+            el = now - self.t0
+            eta = el / done * (total - done) if done else float("nan")
+            log.info("%s: %d/%d %s%s, %s elapsed%s", self.command, done, total, self.unit,
+                     extra, _hms(el), f", ETA {_hms(eta)}" if done and done < total else "")
 
     def close(self):
         if self.shown:
             self.out.write("\n")
+            self.out.flush()
+            self.shown = False
+
+
+_BARS: list = []
+
+
+def end_bars():
+    """Finish any bar on screen with a newline (before a log message is printed)."""
+    for b in _BARS:
+        b.close()
+
+
+def _hms(s: float) -> str:
+    if not math.isfinite(s):
+        return "?"
+    s = int(round(s))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m{s % 60:02d}s" if s >= 3600 else \
+        f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s"

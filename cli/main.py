@@ -22,14 +22,37 @@ class _Formatter(logging.Formatter):
         return f"sargeo: {record.levelname.lower()}: {record.getMessage()}"
 
 
+class _FileFormatter(logging.Formatter):
+    def format(self, record):
+        return (f"{self.formatTime(record, '%Y-%m-%dT%H:%M:%S')} {record.levelname.lower()} "
+                f"{record.name}: {record.getMessage()}")
+
+
+class _Handler(logging.StreamHandler):
+    """stderr, with any progress bar on screen ended first."""
+
+    def emit(self, record):
+        from .common import end_bars
+        end_bars()
+        super().emit(record)
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line and exit 2 (SPEC section 8)."""
+
+    def error(self, message):
+        self.exit(2, f"sargeo: error: {self.prog}: {message} (see --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     import importlib
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="sargeo", description="Rigorous SAR image positioning with the Range-Cocone-"
         "Doppler (RCD) model.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     parser.add_argument("--version", action="version", version=_version())
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    add_logging_args(parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name, (module, help_text) in COMMANDS.items():
         if len(sys.argv) > 1 and name not in sys.argv[1:] and "-h" not in sys.argv[1:2] \
@@ -40,8 +63,38 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text, description=mod.__doc__,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         mod.add_arguments(p)
+        add_logging_args(p, argparse.SUPPRESS)
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show tracebacks")
         p.set_defaults(_run=mod.run)
     return parser
+
+
+def add_logging_args(p, default=None):
+    """--quiet, --verbose and --log-file, before or after the command."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("-q", "--quiet", action="store_true", default=default or False,
+                   help="warnings and errors only (no progress)")
+    g.add_argument("-v", "--verbose", action="store_true", default=default or False,
+                   help="debug messages too")
+    p.add_argument("--log-file", default=default, metavar="FILE",
+                   help="also write every message, with time stamps, to FILE")
+
+
+def setup_logging(args):
+    root = logging.getLogger("sargeo")
+    handler = _Handler(sys.stderr)
+    handler.setFormatter(_Formatter())
+    level = (logging.WARNING if getattr(args, "quiet", False) else
+             logging.DEBUG if getattr(args, "verbose", False) else logging.INFO)
+    handler.setLevel(level)
+    root.handlers[:] = [handler]
+    root.setLevel(logging.DEBUG if getattr(args, "log_file", None) else level)
+    if getattr(args, "log_file", None):
+        fh = logging.FileHandler(args.log_file)
+        fh.setFormatter(_FileFormatter())
+        fh.setLevel(logging.DEBUG)
+        root.addHandler(fh)
 
 
 def _version() -> str:
@@ -52,16 +105,18 @@ def _version() -> str:
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     sys.argv = [sys.argv[0]] + argv
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(_Formatter())
     root = logging.getLogger("sargeo")
-    root.handlers[:] = [handler]
-    root.setLevel(logging.INFO)
     root.propagate = False
     parser = build_parser()
     args = parser.parse_args(argv)
     if "--debug" in argv:
         args.debug = True
+    try:
+        setup_logging(args)
+    except OSError as exc:
+        print(f"sargeo: error: {args.log_file}: --log-file: expected a writable file, got "
+              f"{exc.strerror}", file=sys.stderr)
+        return 2
     from sargeo.errors import SargeoError
     try:
         return int(args._run(args) or 0)

@@ -1,101 +1,379 @@
-"""Orthorectify a SAR image onto a map grid against a DEM.
+"""Orthorectify SAR scenes onto a map grid against a DEM: one scene, or a whole block with a
+mosaic.
 
-  sargeo ortho SCENE --dem DEM --out ORTHO.tif [--raster IMG] [--orientation O]
-               [--model M] [--resolution M] [--crs C|auto] [--bounds XMIN YMIN XMAX YMAX]
-               [--resampling nearest|bilinear|cubic|lanczos] [--layers lut,incidence,mask]
-               [--amplitude] [--multilook] [--exact] [--geoid-offset-m H] [--quicklook PNG]
+  sargeo ortho SCENE --dem DEM --out ORTHO.tif [options]
+  sargeo ortho SCENE... --dem DEM --orientation O --out-dir DIR [--mosaic MOSAIC.tif]
+               [--workers N | --scheduler ADDRESS] [--resume] [--feather-px F] [--balance]
+               [--layers source] [options]
 
-DEM heights are taken as ellipsoidal (WGS84); give --geoid-offset-m (the geoid undulation)
-for a DEM of orthometric heights. Output: tiled, deflate-compressed GeoTIFF with overviews,
-float32 (complex64 for SLC input unless --amplitude), NaN nodata outside the image footprint.
+SCENE is a sargeo-scene/1 JSON or a Sentinel-1 annotation XML, or a folder of them (its *.json
+and *.xml); the image is the scene's "raster" unless --raster. DEM heights are taken as
+ellipsoidal (WGS84); give --geoid-offset-m (the geoid undulation) for a DEM of orthometric
+heights. Every output is a Cloud Optimized GeoTIFF: tiled, overviews inside, float32
+(complex64 for SLC input unless --amplitude) with NaN nodata outside the image footprint.
+
+Several scenes share one grid (one CRS, one resolution, pixel edges aligned): DIR/<scene
+id>.tif per scene, each on the window of whole tiles its footprint touches, and with --mosaic
+one mosaic of the block (the rule: README, "The mosaic"). One task per (scene, output tile),
+on a dask LocalCluster of --workers processes (default: one per core; 0 = in this process)
+or on a running scheduler; --resume skips the tiles a killed run finished.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
-from .common import Progress, add_model_args, load_orientation, load_scene, log
+from .common import (Progress, add_model_args, check_free_space, check_output_file,
+                     check_writable_folder, finite_float, load_orientation, load_scene, log,
+                     non_negative_float, non_negative_int, positive_int, scene_files)
 
 
 def add_arguments(p):
-    p.add_argument("scene", metavar="SCENE")
-    p.add_argument("--dem", required=True, help="DEM GeoTIFF (any CRS)")
-    p.add_argument("--out", required=True, help="output GeoTIFF")
-    p.add_argument("--raster", help="image to orthorectify (default: the scene's raster)")
-    p.add_argument("--resolution", type=float, default=None,
-                   help="output pixel size in metres (default: the coarser image pixel)")
-    p.add_argument("--crs", default="auto", help="output CRS or 'auto' (UTM zone)")
-    p.add_argument("--bounds", type=float, nargs=4, metavar=("XMIN", "YMIN", "XMAX", "YMAX"))
+    p.add_argument("scenes", metavar="SCENE", nargs="+",
+                   help="scene metadata: sargeo-scene/1 JSON, Sentinel-1 annotation XML, or a "
+                        "folder of them")
+    p.add_argument("--dem", required=True, help="DEM GeoTIFF (any CRS; ellipsoidal heights "
+                   "unless --geoid-offset-m)")
+    out = p.add_mutually_exclusive_group(required=True)
+    out.add_argument("--out", help="output COG (one SCENE)")
+    out.add_argument("--out-dir", metavar="DIR",
+                     help="output folder: DIR/<scene id>.tif per scene (block production)")
+    p.add_argument("--mosaic", metavar="MOSAIC.tif", help="with --out-dir: also the mosaic")
+    p.add_argument("--raster", help="image to orthorectify (one SCENE; default: the scene's "
+                   "raster)")
+    p.add_argument("--resolution", default=None, metavar="R",
+                   help="output pixel size: metres ('0.5' or '0.5m'), or degrees for a "
+                        "geographic --crs ('2e-6deg'); metres are turned into degrees at the "
+                        "footprint's latitude there (default: the coarsest image pixel)")
+    p.add_argument("--crs", default="auto",
+                   help="output CRS (EPSG code, WKT, PROJ string) or 'auto' (default: the UTM "
+                        "zone of the footprint)")
+    p.add_argument("--bounds", type=finite_float, nargs=4,
+                   metavar=("XMIN", "YMIN", "XMAX", "YMAX"),
+                   help="output extent, in the output CRS and its units (metres for UTM) "
+                        "unless --bounds-crs; default: the footprint(s) on the DEM")
+    p.add_argument("--bounds-crs", metavar="C", help="CRS of --bounds (e.g. EPSG:4326 for "
+                   "lon/lat degrees); default the output CRS")
     p.add_argument("--resampling", default="bilinear",
                    choices=["nearest", "bilinear", "cubic", "lanczos"])
     p.add_argument("--layers", default="",
-                   help="extra bands: lut (line, column), incidence, mask (layover/shadow)")
+                   help="extra bands, comma separated: lut (line, column), incidence (local "
+                        "incidence, deg), mask (layover 1 / shadow 2); source (mosaic: index "
+                        "of the scene each pixel comes from)")
     p.add_argument("--amplitude", action="store_true", help="complex input -> amplitude")
     p.add_argument("--multilook", action="store_true",
                    help="average source pixels in boxes of about one output pixel first")
-    p.add_argument("--geoid-offset-m", type=float, default=0.0,
-                   help="added to DEM heights to make them ellipsoidal")
-    p.add_argument("--tile-size", type=int, default=512)
+    p.add_argument("--geoid-offset-m", type=finite_float, default=0.0,
+                   help="added to DEM heights to make them ellipsoidal (default 0)")
+    p.add_argument("--tile-size", type=positive_int, default=512,
+                   help="output tile side in pixels: the unit of work and of memory per task "
+                        "(default 512; 16-8192)")
     p.add_argument("--compress", default="deflate", choices=["deflate", "zstd", "lzw", "none"],
-                   help="GeoTIFF compression (zstd writes 3x faster; needs a GDAL-based reader)")
+                   help="COG compression, float predictor (default deflate; zstd writes "
+                        "faster but needs GDAL >= 2.3 to read)")
     p.add_argument("--exact", action="store_true",
                    help="solve the geometry at every pixel (default: exact on a coarse grid at "
                         "three heights, interpolated, checked per tile to 0.01 px)")
-    p.add_argument("--quicklook", help="also write a PNG quick look")
+    p.add_argument("--max-pixels", type=float, default=4e9,
+                   help="refuse an output grid of more pixels than this (default 4e9)")
+    p.add_argument("--allow-uncorrected", action="store_true",
+                   help="accept an --orientation that does not hold a scene (that scene gets "
+                        "only its sensor's calibration)")
+    p.add_argument("--quicklook", help="also write a PNG quick look (alpha 0 on nodata)")
+    blk = p.add_argument_group("block production (--out-dir)")
+    blk.add_argument("--workers", type=non_negative_int, default=None,
+                     help="dask LocalCluster worker processes (default: one per core); 0 "
+                          "runs every task in this process")
+    blk.add_argument("--scheduler", metavar="ADDRESS",
+                     help="a running dask scheduler (tcp://host:8786) whose workers see the "
+                          "same paths")
+    blk.add_argument("--resume", action="store_true",
+                     help="keep the tiles that a previous, interrupted run of the same job "
+                          "finished (DIR/.sargeo/manifest.json)")
+    blk.add_argument("--keep-tiles", action="store_true",
+                     help="keep DIR/.sargeo/tiles after success")
+    blk.add_argument("--feather-px", type=non_negative_float, default=8.0,
+                     help="mosaic seams are blended over this many output pixels (default 8; "
+                          "0: none)")
+    blk.add_argument("--balance", action="store_true",
+                     help="mosaic: one gain per scene from the overlaps (least squares in dB)")
     add_model_args(p)
 
 
-def run(args) -> int:
-    import sargeo
+def parse_resolution(text):
+    """(value, unit) of a --resolution text: unit 'm' (also with no suffix) or 'deg'."""
     from sargeo.errors import InputError
-    from sargeo.io.raster import read_dem
-    from sargeo.models import make_model
-    from sargeo.ortho import coverage, orthorectify, output_grid
+    t = str(text).strip().lower()
+    unit = "m"
+    for suffix, u in (("deg", "deg"), ("m", "m")):
+        if t.endswith(suffix):
+            t, unit = t[:-len(suffix)].strip(), u
+            break
+    try:
+        v = float(t)
+    except ValueError:
+        v = float("nan")
+    if not (math.isfinite(v) and v > 0):
+        raise InputError("--resolution", "value", "a positive size in metres ('0.5', '0.5m') "
+                         "or degrees ('2e-6deg')", got=text)
+    return v, unit
 
-    scene = load_scene(args.scene)
-    raster = args.raster
-    if raster is None:
-        if scene.raster is None:
-            raise InputError(args.scene, "raster", "a raster in the scene, or --raster IMG")
-        raster = str(Path(scene.source).parent / scene.raster) if scene.source else scene.raster
-    if not Path(raster).exists():
-        raise InputError(raster, "(file)", "an existing image file")
+
+def resolve_resolution(text, default_m, crs, lat_deg):
+    """The resolution in the units of ``crs``."""
+    from sargeo.errors import InputError
+    value, unit = (default_m, "m") if text is None else parse_resolution(text)
+    if crs.is_geographic:
+        if unit == "deg":
+            return value
+        import pyproj
+        # metres along the meridian at the footprint's latitude
+        _, lat2, _ = pyproj.Geod(ellps="WGS84").fwd(0.0, lat_deg, 0.0, value)
+        deg = abs(lat2 - lat_deg)
+        log.info("resolution %.4g m = %.4g deg at latitude %.2f", value, deg, lat_deg)
+        return deg
+    if unit == "deg":
+        raise InputError("--resolution", "unit", f"metres for the projected CRS {crs.name}",
+                         got=text)
+    return value
+
+
+def run(args) -> int:
+    from sargeo.errors import InputError
+    paths = scene_files(args.scenes)
+    if not paths:
+        raise InputError(" ".join(args.scenes), "SCENE", "scene files (or folders of them)")
+    if args.out is not None and len(paths) > 1:
+        raise InputError("--out", "scenes", "one SCENE (use --out-dir for several)",
+                         got=f"{len(paths)} scenes")
+    if args.raster is not None and len(paths) > 1:
+        raise InputError("--raster", "scenes", "one SCENE (the scenes' own rasters otherwise)")
+    if args.mosaic is not None and args.out_dir is None:
+        raise InputError("--mosaic", "output", "--out-dir DIR with it")
+    if args.workers and args.scheduler:
+        raise InputError("--scheduler", "--workers", "one of --workers and --scheduler")
+    if not 16 <= args.tile_size <= 8192:
+        raise InputError("--tile-size", "value", "an integer from 16 to 8192",
+                         got=args.tile_size)
+    if not (math.isfinite(args.max_pixels) and args.max_pixels > 0):
+        raise InputError("--max-pixels", "value", "a positive number", got=args.max_pixels)
+    layers = [s.strip() for s in args.layers.split(",") if s.strip()]
+    mosaic_layers = [s for s in layers if s == "source"]
+    layers = tuple(s for s in layers if s != "source")
+    if mosaic_layers and args.mosaic is None:
+        raise InputError("--layers", "source", "--mosaic (source is a mosaic layer)")
+    # outputs first: fail before any work
+    if args.out is not None:
+        check_output_file(args.out)
+    else:
+        check_writable_folder(args.out_dir, "--out-dir")
+        if args.mosaic:
+            check_output_file(args.mosaic, "--mosaic")
+    if args.quicklook:
+        check_output_file(args.quicklook, "--quicklook")
+    remote = None
+    if args.scheduler:
+        # an unreachable scheduler fails now, not after the planning
+        from sargeo.production import DaskExecutor
+        remote = DaskExecutor(scheduler=args.scheduler)
+    try:
+        return _run(args, paths, layers, mosaic_layers, remote)
+    finally:
+        if remote is not None:
+            remote.close()
+
+
+def _run(args, paths, layers, mosaic_layers, remote) -> int:
+    from sargeo.errors import InputError
+    scenes = [load_scene(p) for p in paths]
+    ids = [s.id for s in scenes]
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        raise InputError(", ".join(dup), "id", "unique scene ids in a block")
+    rasters = [_raster_of(sc, p, args.raster) for sc, p in zip(scenes, paths)]
+    from sargeo.io.raster import read_dem
     dem = read_dem(args.dem, geoid_offset_m=args.geoid_offset_m)
     orientation = load_orientation(args.orientation)
-    model = make_model(scene, args.model, orientation)
-    res = args.resolution or max(scene.image.azimuth_pixel_m,
-                                 scene.image.ground_pixel_m or scene.image.range_pixel_m)
-    grid = output_grid(model, dem, res, args.crs, tuple(args.bounds) if args.bounds else None)
-    frac, dem_cov = coverage(model, grid, dem)
-    if frac == 0:
-        raise InputError(args.dem, "coverage", "a grid that overlaps the image footprint")
-    if dem_cov < 0.999:
-        log.warning("the DEM covers %.1f %% of the image footprint; the rest is nodata",
-                    100 * dem_cov)
-    layers = [s.strip() for s in args.layers.split(",") if s.strip()]
-    tags = {"SARGEO_VERSION": sargeo.__version__, "SARGEO_SCENE": scene.id,
-            "SARGEO_MODEL": args.model, "SARGEO_ORIENTATION": args.orientation or "none (POS)",
-            "SARGEO_DEM": str(args.dem),
+    if orientation is not None and not args.allow_uncorrected:
+        missing = [s.id for s in scenes if orientation.group_of(s.id) is None]
+        if missing:
+            raise InputError(args.orientation, "groups", "a group for every scene "
+                             "(--allow-uncorrected to use only the calibration)",
+                             got="none for " + ", ".join(missing[:5])
+                             + (f" and {len(missing) - 5} more" if len(missing) > 5 else ""))
+    from sargeo.models import make_model
+    models = [make_model(sc, args.model, orientation) for sc in scenes]
+    from sargeo.ortho import OrthoOptions, dem_coverage
+    for m, p in zip(models, paths):
+        cov = dem_coverage(m, dem)
+        if cov.fraction == 0:
+            raise InputError(args.dem, "extent", f"a DEM that covers the footprint of {p} "
+                             f"(lon {cov.footprint[0]:.4f}..{cov.footprint[2]:.4f}, lat "
+                             f"{cov.footprint[1]:.4f}..{cov.footprint[3]:.4f})",
+                             got=f"lon {cov.dem[0]:.4f}..{cov.dem[2]:.4f}, lat "
+                                 f"{cov.dem[1]:.4f}..{cov.dem[3]:.4f}")
+        if cov.fraction < 0.999:
+            log.warning("%s: the DEM covers %.1f %% of the image; the rest is nodata",
+                        m.scene.id, 100 * cov.fraction)
+    options = OrthoOptions(args.resampling, layers, args.amplitude, args.multilook, args.exact,
+                           args.tile_size, args.compress)
+    grid = _grid(args, models, dem)
+    npx = grid.width * grid.height
+    log.info("output grid %d x %d at %.4g %s in %s", grid.width, grid.height, grid.resolution,
+             "deg" if grid.crs.is_geographic else "m", grid.crs.name)
+    if npx > args.max_pixels:
+        raise InputError("--resolution", "output size", f"at most --max-pixels {args.max_pixels:.3g}"
+                         " pixels", got=f"{grid.width} x {grid.height} = {npx:.3g} pixels "
+                         f"({_gb(npx, len(scenes))} GB of float32)")
+    tags = _tags(args, models)
+    if args.out is not None:
+        return _single(args, models[0], rasters[0], dem, grid, options, tags)
+    return _block(args, models, rasters, dem, grid, options, mosaic_layers, tags, remote)
+
+
+def _gb(npx, scenes):
+    return f"{npx * 4 / 1e9:.1f}" if scenes == 1 else f"{npx * 4 / 1e9:.1f} per band and scene"
+
+
+def _raster_of(scene, path, override):
+    from sargeo.errors import InputError
+    raster = override
+    if raster is None:
+        if scene.raster is None:
+            raise InputError(path, "raster", "a raster in the scene, or --raster IMG")
+        raster = str(Path(scene.source).parent / scene.raster) if scene.source else scene.raster
+    if not Path(raster).is_file():
+        raise InputError(raster, "(file)", f"an existing image file (the raster of {path})")
+    return raster
+
+
+def _grid(args, models, dem):
+    """The output grid: --crs, --resolution (in the CRS's units), --bounds (in --bounds-crs)
+    or the footprints; InputError saying what is wrong with bounds that miss the scenes."""
+    from sargeo.errors import InputError
+    from sargeo.geodesy import parse_crs, transform_xy
+    from sargeo.ortho import footprint
+    from sargeo.production.plan import block_crs, block_grid
+    crs = block_crs(models, dem, args.crs)
+    lon, lat = np.concatenate([footprint(m, dem)[0] for m in models]), \
+        np.concatenate([footprint(m, dem)[1] for m in models])
+    default_m = max(max(m.scene.image.azimuth_pixel_m,
+                        m.scene.image.ground_pixel_m or m.scene.image.range_pixel_m)
+                    for m in models)
+    res = resolve_resolution(args.resolution, default_m, crs, float(np.mean(lat)))
+    bounds = None
+    fx, fy = transform_xy(lon, lat, "EPSG:4326", crs)
+    if args.bounds:
+        b = args.bounds
+        if args.bounds_crs:
+            bcrs = parse_crs(args.bounds_crs, "--bounds-crs")
+            xs, ys = transform_xy([b[0], b[2], b[0], b[2]], [b[1], b[1], b[3], b[3]], bcrs, crs)
+            b = (xs.min(), ys.min(), xs.max(), ys.max())
+        if not (b[2] > b[0] and b[3] > b[1]):
+            raise InputError("--bounds", "value", "XMIN < XMAX and YMIN < YMAX", got=args.bounds)
+        foot = (fx.min(), fy.min(), fx.max(), fy.max())
+        overlaps = b[0] < foot[2] and b[2] > foot[0] and b[1] < foot[3] and b[3] > foot[1]
+        if not overlaps:
+            if (not crs.is_geographic and not args.bounds_crs
+                    and all(abs(v) <= 180 for v in b[::2]) and all(abs(v) <= 90 for v in b[1::2])):
+                raise InputError("--bounds", "CRS", f"coordinates of the output CRS {crs.name} "
+                                 "(metres); these look like longitude/latitude: add "
+                                 "--bounds-crs EPSG:4326", got=args.bounds)
+            raise InputError("--bounds", "extent", f"a box that overlaps the footprint "
+                             f"({foot[0]:.1f} {foot[1]:.1f} {foot[2]:.1f} {foot[3]:.1f} in "
+                             f"{crs.name})", got=tuple(round(v, 6) for v in b))
+        bounds = b
+    return block_grid(models, dem, res, crs, bounds)
+
+
+def _tags(args, models):
+    import sargeo
+    from sargeo.io.raster import file_identity
+    return {"SARGEO_VERSION": sargeo.__version__, "SARGEO_MODEL": args.model,
+            "SARGEO_ORIENTATION": (str(Path(args.orientation).resolve()) if args.orientation
+                                   else "none (POS)"),
+            "SARGEO_DEM": file_identity(args.dem),
             "SARGEO_HEIGHTS": ("ellipsoidal (WGS84)" if args.geoid_offset_m == 0 else
                                f"DEM + {args.geoid_offset_m} m geoid offset, ellipsoidal"),
             "SARGEO_RESAMPLING": args.resampling}
-    log.info("output grid %d x %d at %.3g m in %s", grid.width, grid.height, grid.resolution,
-             grid.crs.name)
+
+
+def _single(args, model, raster, dem, grid, options, tags) -> int:
+    from sargeo.io.cog import estimated_bytes
+    from sargeo.ortho import orthorectify
+    out = Path(args.out)
+    check_free_space(out.parent if str(out.parent) else Path("."),
+                     2 * estimated_bytes(grid.width, grid.height, 1 + len(options.layers) * 2,
+                                         "float32"), args.out)
     bar = Progress("ortho", "tiles")
-    summary = orthorectify(model, raster, dem, grid, args.out, args.resampling, layers,
-                           args.amplitude, args.tile_size, tags, multilook=args.multilook,
-                           exact=args.exact, compress=args.compress, progress=bar)
+    summary = orthorectify(model, raster, dem, grid, args.out, options.resampling,
+                           options.layers, options.amplitude, options.tile_size,
+                           dict(tags, SARGEO_SCENE=model.scene.id), options.multilook,
+                           options.exact, options.compress, progress=bar)
     bar.close()
-    log.info("%d data pixels of %d written to %s", summary.data_pixels, grid.width * grid.height,
-             args.out)
+    log.info("%d data pixels of %d written to %s", summary.data_pixels,
+             grid.width * grid.height, args.out)
+    if summary.data_pixels == 0:
+        log.error("no output pixel has data (the image does not cover the grid)")
+        return 1
     if args.quicklook:
         quicklook(args.out, args.quicklook)
     return 0
 
 
+def _block(args, models, rasters, dem, grid, options, mosaic_layers, tags, remote) -> int:
+    from sargeo.io.cog import estimated_bytes
+    from sargeo.production import DemSource, make_executor, plan_block, produce_block
+    out_dir = Path(args.out_dir)
+    work = out_dir / ".sargeo"
+    job = plan_block(models, rasters, dem, DemSource(str(Path(args.dem).resolve()),
+                                                     args.geoid_offset_m), grid, options, work)
+    scene_px = sum(w.rows * w.cols for w in job.windows)
+    nbands = 2 + len(options.layers) * 2
+    need = 2 * estimated_bytes(scene_px, 1, nbands, "float32")
+    if args.mosaic:
+        need += 2 * estimated_bytes(grid.width, grid.height, 2, "float32")
+    check_free_space(out_dir, need, str(out_dir))
+    log.info("%d scenes, %d tiles of %d x %d px (%.1f M pixels of scene windows)",
+             len(models), len(job.tasks()), options.tile_size, options.tile_size, scene_px / 1e6)
+    bar = Progress("ortho", "tiles")
+    t_rate = {}
+
+    def progress(p):
+        rate = p.pixels / p.seconds / 1e6 if p.seconds > 0 else 0.0
+        t_rate["last"] = rate
+        bar(p.done, p.total, f" ({p.stage}), {rate:.1f} M px/s" if p.stage == "tiles"
+            else f" ({p.stage})")
+
+    ex = remote or make_executor(0 if args.workers == 0 else args.workers or _cores())
+    with ex:
+        if hasattr(ex, "client"):
+            log.info("dask: %d workers at %s", ex.workers, ex.client.scheduler.address)
+        res = produce_block(job, out_dir, ex, args.mosaic, args.feather_px, args.balance,
+                            mosaic_layers,
+                            scene_tags=lambda k: dict(tags, SARGEO_SCENE=models[k].scene.id),
+                            mosaic_tags=dict(tags, SARGEO_SCENE="mosaic"),
+                            resume=args.resume, keep_tiles=args.keep_tiles, progress=progress)
+    bar.close()
+    log.info("%d tiles computed (%d kept from an earlier run), %d data pixels; %d scene "
+             "orthos in %s%s; %.1f s", res.tiles_computed, res.tiles_skipped, res.data_pixels,
+             len(res.scene_paths), out_dir, f", mosaic {res.mosaic_path}" if res.mosaic_path
+             else "", res.seconds.get("total", 0.0))
+    if args.quicklook and res.mosaic_path:
+        quicklook(res.mosaic_path, args.quicklook)
+    return 0
+
+
+def _cores():
+    import os
+    return os.cpu_count() or 1
+
+
 def quicklook(tif, png, size=1024):
+    """An 8-bit grey PNG of band 1 in dB (2-98 % stretch) with alpha 0 on nodata."""
     import cv2
     import rasterio
     from sargeo.io.atomic import atomic_path
@@ -104,10 +382,11 @@ def quicklook(tif, png, size=1024):
         a = ds.read(1, out_shape=(max(1, ds.height // f), max(1, ds.width // f))).astype(float)
     a = np.abs(a)
     ok = np.isfinite(a) & (a > 0)
-    out = np.zeros(a.shape, np.uint8)
+    grey = np.zeros(a.shape, np.uint8)
     if ok.any():
         db = 10 * np.log10(a[ok])
         lo, hi = np.percentile(db, [2, 98])
-        out[ok] = np.clip((db - lo) / max(hi - lo, 1e-6) * 254 + 1, 1, 255).astype(np.uint8)
+        grey[ok] = np.clip((db - lo) / max(hi - lo, 1e-6) * 254 + 1, 1, 255).astype(np.uint8)
+    alpha = np.where(ok, 255, 0).astype(np.uint8)
     with atomic_path(png, suffix=".png") as tmp:
-        cv2.imwrite(str(tmp), out)
+        cv2.imwrite(str(tmp), np.dstack([grey, grey, grey, alpha]))

@@ -380,6 +380,27 @@ class OrthoSummary:
     max_interpolation_error_px: float = 0.0
 
 
+@dataclass(frozen=True)
+class DemCoverage:
+    """How much of an image reaches the DEM: ``fraction`` of a 33 x 33 grid of image pixels,
+    and the (lon_min, lat_min, lon_max, lat_max) of the footprint and of the DEM."""
+
+    fraction: float
+    footprint: tuple
+    dem: tuple
+
+
+def dem_coverage(model: SensorModel, dem: Dem, samples: int = 33) -> DemCoverage:
+    im = model.scene.image
+    ll, cc = np.meshgrid(np.linspace(0, im.lines - 1, samples),
+                         np.linspace(0, im.columns - 1, samples), indexing="ij")
+    g = image_to_ground(model, ll.ravel(), cc.ravel(), dem=dem)
+    lon, lat = footprint(model, dem)
+    foot = ((float(lon.min()), float(lat.min()), float(lon.max()), float(lat.max()))
+            if lon.size else (math.nan,) * 4)
+    return DemCoverage(float(np.mean(g.converged)), foot, dem.bounds_geodetic())
+
+
 def coverage(model: SensorModel, grid: OutputGrid, dem: Dem, samples: int = 64):
     """(fraction of the grid inside the image footprint, fraction of that covered by the DEM),
     from a coarse sample of the grid (heights outside the DEM taken as its mean)."""

@@ -88,13 +88,28 @@ def cog_options(dtype: str, compress: str, width: int, height: int,
     opts = dict(COMPRESS[compress])
     if compress != "none" and dtype == "float32":
         opts["PREDICTOR"] = "FLOATING_POINT"
-    opts.update(BLOCKSIZE="512", OVERVIEW_RESAMPLING="AVERAGE", NUM_THREADS=threads,
-                BIGTIFF="IF_SAFER")
-    # overviews down to about 256 pixels on the longer side
-    levels = sum(1 for f in (2, 4, 8, 16, 32, 64, 128, 256) if max(width, height) / f >= 256)
-    opts["OVERVIEW_COUNT"] = str(levels)
-    opts["OVERVIEWS"] = "AUTO" if levels else "NONE"
+    # overviews halve until the image fits one block (GDAL's AUTO)
+    opts.update(BLOCKSIZE=str(block_size(width, height)), OVERVIEWS="AUTO", OVERVIEW_RESAMPLING="AVERAGE",
+                NUM_THREADS=threads, BIGTIFF="IF_SAFER")
     return opts
+
+
+def block_size(width: int, height: int) -> int:
+    """512, or 256 where a level of the image (full resolution or an overview) would be
+    exactly 512 pixels wide and taller than 512: such a level is tiled, but ``rio cogeo
+    validate`` mistakes a block as wide as the image for strips."""
+    for b in (512, 256):
+        w, h, ok = width, height, True
+        while True:
+            if w == b and h > 512:
+                ok = False
+                break
+            if max(w, h) <= b:
+                break
+            w, h = -(-w // 2), -(-h // 2)
+        if ok:
+            return b
+    return 512
 
 
 def copy_to_cog(source, out_path, dtype: str, compress: str = "deflate",

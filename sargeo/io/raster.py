@@ -24,6 +24,18 @@ class Dem:
     source: str = "dem"
     geoid_offset_m: float = 0.0
 
+    def bounds_geodetic(self):
+        """(lon_min, lat_min, lon_max, lat_max) of the DEM's outer pixel edges."""
+        rows, cols = self.heights_m.shape
+        t = self.transform
+        xs = np.array([0, cols, 0, cols], float)
+        ys = np.array([0, 0, rows, rows], float)
+        x = t.a * xs + t.b * ys + t.c
+        y = t.d * xs + t.e * ys + t.f
+        lon, lat = _transformer(_crs_key(self.crs), _crs_key(pyproj.CRS.from_epsg(4326))
+                                ).transform(x, y)
+        return (float(np.min(lon)), float(np.min(lat)), float(np.max(lon)), float(np.max(lat)))
+
     def sample_geodetic(self, lon_deg, lat_deg) -> np.ndarray:
         """Bilinear ellipsoidal height at geodetic lon/lat (deg); NaN outside or on nodata."""
         lon = np.asarray(lon_deg, dtype=float)
@@ -58,6 +70,18 @@ class Dem:
         return h + self.geoid_offset_m
 
 
+def file_identity(path) -> str:
+    """What identifies a file in output tags: its absolute path, size and SHA-256."""
+    import hashlib
+    from pathlib import Path
+    p = Path(path).resolve()
+    h = hashlib.sha256()
+    with open(p, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return f"{p} ({p.stat().st_size} bytes, sha256 {h.hexdigest()})"
+
+
 def pixel_centres(transform, rows, cols):
     """Map coordinates of the centres of pixels (rows, cols) of a corner-based affine
     ``transform`` (GDAL convention): the one place where corner meets centre."""
@@ -77,6 +101,10 @@ def read_dem(path, geoid_offset_m: float = 0.0) -> Dem:
             data = np.ascontiguousarray(ds.read(1).astype(float))
             if ds.nodata is not None:
                 data[data == ds.nodata] = np.nan
+            data[~np.isfinite(data)] = np.nan
+            if not np.isfinite(data).any():
+                raise InputError(path, "band 1", "heights (every pixel is nodata)",
+                                 got=f"nodata {ds.nodata}")
             try:
                 crs = pyproj.CRS.from_user_input(ds.crs.to_wkt())
             except pyproj.exceptions.CRSError:

@@ -148,6 +148,9 @@ def produce_block(job: OrthoJob, out_dir, executor=None, mosaic_path=None,
     if not resume and work.exists():
         shutil.rmtree(work)
     work.mkdir(parents=True, exist_ok=True)
+    for tmp in work.rglob(".*.tif*"):
+        # temporaries of a killed run: never complete, never used
+        tmp.unlink(missing_ok=True)
     manifest = Manifest.load(work / MANIFEST, job.key) if resume else Manifest(work / MANIFEST,
                                                                                 job.key)
     manifest.write(force=True)

@@ -65,10 +65,16 @@ class DaskExecutor:
             self.client = Client(self.cluster)
             self.workers = n
         self.in_flight = in_flight or max(64, 8 * self.workers)
+        self._shared: dict = {}
 
     def run(self, fn: Callable, shared, items: Iterable[tuple], key=None) -> Iterator:
         from dask.distributed import as_completed
-        shared_f = self.client.scatter(shared, broadcast=True)
+        sid = id(shared)
+        if sid not in self._shared:
+            # once per executor, kept until it closes (a released scatter is lost for good)
+            self._shared[sid] = (shared, self.client.scatter(shared, broadcast=True,
+                                                             hash=False))
+        shared_f = self._shared[sid][1]
         it = iter(items)
         ac = as_completed()
 
