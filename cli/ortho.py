@@ -330,7 +330,8 @@ def _block(args, models, rasters, dem, grid, options, mosaic_layers, tags, remot
     out_dir = Path(args.out_dir)
     work = out_dir / ".sargeo"
     job = plan_block(models, rasters, dem, DemSource(str(Path(args.dem).resolve()),
-                                                     args.geoid_offset_m), grid, options, work)
+                                                     args.geoid_offset_m), grid, options, work,
+                     mosaic=bool(args.mosaic))
     scene_px = sum(w.rows * w.cols for w in job.windows)
     nbands = 2 + len(options.layers) * 2
     need = 2 * estimated_bytes(scene_px, 1, nbands, "float32")

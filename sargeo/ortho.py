@@ -154,15 +154,25 @@ def geocode_tile(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
     return line, col, inc
 
 
+def node_step(resolution_m: float) -> int:
+    """Output pixels between geometry nodes: 16 for pixels of 0.5 m or finer (nodes at most
+    8 m apart; checked errors about 0.004 px on the benchmark scene), 8 otherwise."""
+    return 16 if resolution_m <= 0.5 else 8
+
+
 def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
-                      step: int = 8, tolerance_px: float = 0.01, checks: int = 64,
+                      step: int = None, tolerance_px: float = 0.01, checks: int = 64,
                       rng=None):
     """(line, column, max checked error in px) of every pixel of ``tile``, from the exact
-    solution on a coarse node grid (every ``step`` pixels) at three height levels, bilinear in
+    solution on a coarse node grid (every ``step`` pixels, by default :func:`node_step`) at
+    three height levels, bilinear in
     the map and quadratic in height. The interpolation is checked against the exact solution
     at ``checks`` random pixels (and the tile's corners); above ``tolerance_px`` the tile is
     computed exactly (:func:`geocode_tile`) and the returned error is 0."""
     from . import kernels
+    if step is None:
+        step = node_step(grid.resolution if not grid.crs.is_geographic
+                         else grid.resolution * 111e3)
     if min(tile.rows, tile.cols) < 2 * step:
         line, col, _ = geocode_tile(model, grid, tile, dem)
         return line, col, 0.0
@@ -172,31 +182,37 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
     lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
     dx, dy = transform_xy(lon, lat, "EPSG:4326", dem.crs)
     dcol, drow = dem.index_of(dx, dy)
-    idx = kernels.bilinear_nodes(nr, nc, np.stack([dcol, drow]).reshape(2, nr.size, nc.size),
-                                 tile.rows, tile.cols)
-    h = dem.sample_index(idx[0], idx[1])
-    if not np.isfinite(h).any():
+    from . import ortho_kernels
+    dc2 = np.stack([dcol, drow]).reshape(2, nr.size, nc.size)
+    # heights within the tile lie between the extremes of the DEM pixels around it (bilinear
+    # interpolation does not overshoot)
+    finite = np.isfinite(dc2[0]) & np.isfinite(dc2[1])
+    if not finite.any():
         nan = np.full((tile.rows, tile.cols), np.nan)
         return nan, nan.copy(), 0.0
-    hmin, hmax = float(np.nanmin(h)), float(np.nanmax(h))
+    drows, dcols = dem.heights_m.shape
+    c_lo = int(np.clip(np.floor(dc2[0][finite].min()) - 1, 0, dcols - 1))
+    c_hi = int(np.clip(np.ceil(dc2[0][finite].max()) + 2, 1, dcols))
+    r_lo = int(np.clip(np.floor(dc2[1][finite].min()) - 1, 0, drows - 1))
+    r_hi = int(np.clip(np.ceil(dc2[1][finite].max()) + 2, 1, drows))
+    window = dem.heights_m[r_lo:r_hi, c_lo:c_hi]
+    if window.size == 0 or not np.isfinite(window).any():
+        nan = np.full((tile.rows, tile.cols), np.nan)
+        return nan, nan.copy(), 0.0
+    hmin = float(np.nanmin(window)) + dem.geoid_offset_m
+    hmax = float(np.nanmax(window)) + dem.geoid_offset_m
     levels = np.array([hmin - 1.0, 0.5 * (hmin + hmax), hmax + 1.0])
     la, lo = np.radians(lat), np.radians(lon)
-    vals = np.empty((6, nr.size, nc.size))
+    nodes = np.empty((8, nr.size, nc.size))
+    nodes[0:2] = dc2
     for k, hk in enumerate(levels):
         p = model.ground_to_image(geodetic_to_ecef(la, lo, np.full(la.shape, hk)))
-        vals[k] = np.where(p.valid, p.line, np.nan).reshape(nr.size, nc.size)
-        vals[3 + k] = np.where(p.valid, p.column, np.nan).reshape(nr.size, nc.size)
-    lut = kernels.bilinear_nodes(nr, nc, vals, tile.rows, tile.cols)
-    h0, h1, h2 = levels
-    w0 = (h - h1) * (h - h2) / ((h0 - h1) * (h0 - h2))
-    w1 = (h - h0) * (h - h2) / ((h1 - h0) * (h1 - h2))
-    w2 = (h - h0) * (h - h1) / ((h2 - h0) * (h2 - h1))
-    line = w0 * lut[0] + w1 * lut[1] + w2 * lut[2]
-    col = w0 * lut[3] + w1 * lut[4] + w2 * lut[5]
+        nodes[2 + k] = np.where(p.valid, p.line, np.nan).reshape(nr.size, nc.size)
+        nodes[5 + k] = np.where(p.valid, p.column, np.nan).reshape(nr.size, nc.size)
     im = model.scene.image
-    inside = im.contains(line, col)
-    line = np.where(inside, line, np.nan)
-    col = np.where(inside, col, np.nan)
+    line, col = ortho_kernels.interpolated_lut(nr, nc, nodes, dem.heights_m,
+                                               float(dem.geoid_offset_m), *map(float, levels),
+                                               im.lines, im.columns, tile.rows, tile.cols)
     # check against the exact solution
     rng = rng or np.random.default_rng(tile.row0 * 7919 + tile.col0)
     pr = np.concatenate([[0, 0, tile.rows - 1, tile.rows - 1], rng.integers(0, tile.rows, checks)])
@@ -327,11 +343,12 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
     out = np.full((len(bands),) + shape, np.nan, dtype=out_dtype)
     if not valid.any():
         return out
-    lv, cv = line[valid], col[valid]
-    r0 = max(int(math.floor(lv.min())) - 2, 0)
-    r1 = min(int(math.ceil(lv.max())) + 3, src.height)
-    c0 = max(int(math.floor(cv.min())) - 2, 0)
-    c1 = min(int(math.ceil(cv.max())) + 3, src.width)
+    from . import ortho_kernels
+    lmin, lmax, cmin, cmax = ortho_kernels.finite_bounds(line, col)
+    r0 = max(int(math.floor(lmin)) - 2, 0)
+    r1 = min(int(math.ceil(lmax)) + 3, src.height)
+    c0 = max(int(math.floor(cmin)) - 2, 0)
+    c1 = min(int(math.ceil(cmax)) + 3, src.width)
     fr = fc = 1
     if multilook and min(shape) > 1:
         span_r = np.nanmedian(np.abs(np.diff(line, axis=0))) + np.nanmedian(
@@ -353,8 +370,10 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
     data = _read_window(src, bands, r0, r1, c0, c1, fr, fc)
     sr = (r1 - r0) / data.shape[1]
     sc = (c1 - c0) / data.shape[2]
-    map_y = np.where(valid, (line - r0 + 0.5) / sr - 0.5, -1).astype(np.float32)
-    map_x = np.where(valid, (col - c0 + 0.5) / sc - 0.5, -1).astype(np.float32)
+    map_x, map_y = ortho_kernels.remap_maps(np.ascontiguousarray(line, np.float64),
+                                            np.ascontiguousarray(col, np.float64),
+                                            float(r0), float(c0), float(sr), float(sc))
+    invalid = ~valid
     interp = RESAMPLING[resampling]
     for b in range(data.shape[0]):
         arr = data[b]
@@ -366,7 +385,8 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
         else:
             res = cv2.remap(np.ascontiguousarray(arr, dtype=np.float32), map_x, map_y, interp,
                             borderMode=cv2.BORDER_REPLICATE)
-        out[b] = np.where(valid, res, np.nan)
+        np.copyto(res, np.nan, where=invalid)
+        out[b] = res
     return out
 
 
@@ -514,20 +534,11 @@ def mosaic_score(line, col, image, flat_sign: float, mask=None):
     Pixels where the map -> image mapping folds (its Jacobian has the opposite sign to that of
     flat ground: layover), or that the mask calls layover or shadow, get a negative score;
     NaN where there is no data."""
-    dl_dr, dl_dc = np.gradient(line)
-    dc_dr, dc_dc = np.gradient(col)
-    det = (dl_dr * dc_dc - dl_dc * dc_dr) * flat_sign
-    n = np.abs(det)
-    edge = np.minimum.reduce([line + 0.5, image.lines - 0.5 - line, col + 0.5,
-                              image.columns - 0.5 - col])
-    score = n * np.clip(edge / EDGE_PX, 1.0 / EDGE_PX, 1.0)
-    data = np.isfinite(line)
-    score = np.where(data & ~np.isfinite(score), 1e-9, score)   # data at the footprint rim
-    bad = data & (det < 0)
-    if mask is not None:
-        bad |= data & (mask > 0)
-    score = np.where(bad, -np.abs(score) - 1e-9, score)
-    return np.where(data, score, np.nan).astype(np.float32)
+    from . import ortho_kernels
+    m = np.zeros((0, 0), np.float32) if mask is None else np.ascontiguousarray(mask, np.float32)
+    return ortho_kernels.mosaic_score(np.ascontiguousarray(line, np.float64),
+                                      np.ascontiguousarray(col, np.float64), image.lines,
+                                      image.columns, float(flat_sign), EDGE_PX, m)
 
 
 def flat_jacobian_sign(model: SensorModel, grid: OutputGrid, height_m: float) -> float:
@@ -552,15 +563,18 @@ def flat_jacobian_sign(model: SensorModel, grid: OutputGrid, height_m: float) ->
 @dataclass(frozen=True)
 class TileResult:
     """One rendered output tile: ``data`` (bands, rows, cols) as the layout says, the mosaic
-    ``score`` (rows, cols) and the largest checked interpolation error (px)."""
+    ``score`` (rows, cols; None when not asked for) and the largest checked interpolation
+    error (px)."""
 
     data: np.ndarray
     score: np.ndarray
     max_error_px: float
+    footprint_pixels: int = 0
 
 
 def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: OutputGrid,
-                tile: Tile, options: OrthoOptions, flat_sign: float = 1.0) -> TileResult:
+                tile: Tile, options: OrthoOptions, flat_sign: float = 1.0,
+                want_score: bool = True) -> TileResult:
     """Geometry, resampling and layers of one tile of ``grid``: everything an ortho tile
     holds, computed from the tile alone (so any tile can be computed anywhere, in any order,
     with the same result)."""
@@ -586,9 +600,12 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
     if "mask" in options.layers:
         extra.append(mask.astype(np.float32))
     data = np.concatenate([img, np.stack(extra)]) if extra else img
-    score = mosaic_score(line, col, model.scene.image, flat_sign, mask)
-    score[~np.isfinite(img[0])] = np.nan
-    return TileResult(data.astype(layout.dtype, copy=False), score, err)
+    score = None
+    if want_score:
+        score = mosaic_score(line, col, model.scene.image, flat_sign, mask)
+        score[~np.isfinite(img[0].real)] = np.nan
+    return TileResult(data.astype(layout.dtype, copy=False), score, err,
+                      int(np.isfinite(line).sum()))
 
 
 def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, out_path,

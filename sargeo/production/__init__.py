@@ -37,7 +37,7 @@ __all__ = ["BlockOutputs", "DaskExecutor", "DemSource", "OrthoJob", "SerialExecu
 
 
 def plan_block(models, rasters, dem, dem_source: DemSource, grid: OutputGrid,
-               options: OrthoOptions, work_dir) -> OrthoJob:
+               options: OrthoOptions, work_dir, mosaic: bool = False) -> OrthoJob:
     """The job of orthorectifying ``models`` (with their images ``rasters``) onto ``grid``;
     InputError naming every scene whose footprint misses the grid."""
     windows, missing = [], []
@@ -54,7 +54,7 @@ def plan_block(models, rasters, dem, dem_source: DemSource, grid: OutputGrid,
                          "footprint", "a footprint that overlaps the output grid (check --bounds and "
                          "--crs)")
     return OrthoJob(tuple(models), tuple(str(r) for r in rasters), dem_source, grid,
-                    tuple(windows), options, str(work_dir), tuple(signs))
+                    tuple(windows), options, str(work_dir), tuple(signs), mosaic)
 
 
 @dataclass
@@ -138,6 +138,8 @@ def produce_block(job: OrthoJob, out_dir, executor=None, mosaic_path=None,
     ``scene_tags(k)`` and ``mosaic_tags`` give the GeoTIFF tags. With ``resume`` finished
     tiles (their files exist: tile files are written atomically) are not computed again."""
     executor = executor or SerialExecutor()
+    if mosaic_path is not None and not job.want_score:
+        job = replace(job, want_score=True)
     out_dir = Path(out_dir)
     work = Path(job.work_dir)
     if "source" in mosaic_layers and mosaic_path is None:

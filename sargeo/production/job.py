@@ -63,6 +63,7 @@ class OrthoJob:
     options: OrthoOptions
     work_dir: str               # tiles go to work_dir/tiles/<scene id>/
     flat_signs: tuple = ()
+    want_score: bool = False    # tile files carry the mosaic score as a last band
 
     @property
     def scenes(self) -> tuple:
@@ -82,7 +83,7 @@ class OrthoJob:
         if self.dem.path is not None:
             st = os.stat(self.dem.path)
             h.update(f"{Path(self.dem.path).resolve()}|{st.st_size}|{st.st_mtime_ns}".encode())
-        h.update(f"{self.dem.geoid_offset_m}|{self.options}".encode())
+        h.update(f"{self.dem.geoid_offset_m}|{self.options}|{self.want_score}".encode())
         g = self.grid
         h.update(f"{g.crs.to_wkt()}|{tuple(g.transform)}|{g.width}|{g.height}".encode())
         return h.hexdigest()[:32]
@@ -124,14 +125,17 @@ def compute_tile(job: OrthoJob, scene_index: int, tile: Tile) -> dict:
     with src:
         layout = band_layout(src, job.options)
         res = render_tile(model, src, layout, dem, grid, window.local(tile), job.options,
-                          job.flat_signs[scene_index] if job.flat_signs else 1.0)
+                          job.flat_signs[scene_index] if job.flat_signs else 1.0,
+                          job.want_score)
     from ..io.cog import write_tile
-    data = np.concatenate([res.data, res.score[None].astype(res.data.dtype)])
+    data = res.data
+    if res.score is not None:
+        data = np.concatenate([data, res.score[None].astype(data.dtype)])
     write_tile(job.tile_path(scene_index, tile), data)
     return dict(scene=scene_index, row0=tile.row0, col0=tile.col0,
                 pixels=tile.rows * tile.cols,
-                data_pixels=int(np.isfinite(res.score).sum()),
-                footprint_pixels=int(np.isfinite(res.data[0].real).sum()) if res.data.size else 0,
+                data_pixels=int(np.isfinite(res.data[0].real).sum()),
+                footprint_pixels=res.footprint_pixels,
                 max_error_px=res.max_error_px, seconds=time.perf_counter() - t0)
 
 

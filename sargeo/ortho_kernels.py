@@ -1,0 +1,161 @@
+"""Compiled per-pixel loops of the ortho (numba): the interpolated geometry of a tile in one
+pass, and the mosaic score. Each replaces a chain of whole-array numpy operations (one
+temporary array per step) by one loop over the tile's pixels.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from .kernels import _sized
+
+
+@_sized(lambda node_r, node_c, nodes, *a: a[-2] * a[-1])
+def interpolated_lut(node_r, node_c, nodes, dem, geoid_offset_m, h0, h1, h2, lines, columns,
+                     rows, cols):
+    """(line, column) of every pixel of a rows x cols tile, NaN outside the image or without
+    a DEM height. ``nodes`` (8, nr, nc) holds at the node pixels (rows ``node_r``, columns
+    ``node_c``): the DEM's pixel-centre (column, row) index, then line and column at the
+    heights h0, h1, h2 (3 + 3 layers). Per pixel: bilinear in the nodes, the DEM height
+    bilinear at the interpolated DEM index (as :func:`sargeo.kernels.bilinear_sample`), and
+    the quadratic in height through the three levels."""
+    nr, nc = node_r.size, node_c.size
+    drows, dcols = dem.shape
+    out_l = np.empty((rows, cols))
+    out_c = np.empty((rows, cols))
+    cj = np.empty(cols, dtype=np.int64)
+    cw = np.empty(cols)
+    j = 0
+    for k in range(cols):
+        while j < nc - 2 and node_c[j + 1] <= k:
+            j += 1
+        cj[k] = j
+        cw[k] = (k - node_c[j]) / (node_c[j + 1] - node_c[j])
+    d01 = (h0 - h1) * (h0 - h2)
+    d10 = (h1 - h0) * (h1 - h2)
+    d20 = (h2 - h0) * (h2 - h1)
+    for i in nb.prange(rows):
+        q = 0
+        while q < nr - 2 and node_r[q + 1] <= i:
+            q += 1
+        rw = (i - node_r[q]) / (node_r[q + 1] - node_r[q])
+        v = np.empty(8)
+        for k in range(cols):
+            j = cj[k]
+            w = cw[k]
+            for L in range(8):
+                a = nodes[L, q, j] * (1.0 - w) + nodes[L, q, j + 1] * w
+                b = nodes[L, q + 1, j] * (1.0 - w) + nodes[L, q + 1, j + 1] * w
+                v[L] = a * (1.0 - rw) + b * rw
+            x = v[0]
+            y = v[1]
+            if not (x >= 0.0 and y >= 0.0 and x <= dcols - 1 and y <= drows - 1):
+                out_l[i, k] = math.nan
+                out_c[i, k] = math.nan
+                continue
+            jj = min(int(x), dcols - 2) if dcols > 1 else 0
+            kk = min(int(y), drows - 2) if drows > 1 else 0
+            fx = x - jj
+            fy = y - kk
+            j1 = min(jj + 1, dcols - 1)
+            k1 = min(kk + 1, drows - 1)
+            h = ((1 - fy) * ((1 - fx) * dem[kk, jj] + fx * dem[kk, j1])
+                 + fy * ((1 - fx) * dem[k1, jj] + fx * dem[k1, j1])) + geoid_offset_m
+            w0 = (h - h1) * (h - h2) / d01
+            w1 = (h - h0) * (h - h2) / d10
+            w2 = (h - h0) * (h - h1) / d20
+            ln = w0 * v[2] + w1 * v[3] + w2 * v[4]
+            cl = w0 * v[5] + w1 * v[6] + w2 * v[7]
+            if (ln >= -0.5 and ln <= lines - 0.5 and cl >= -0.5 and cl <= columns - 0.5):
+                out_l[i, k] = ln
+                out_c[i, k] = cl
+            else:
+                out_l[i, k] = math.nan
+                out_c[i, k] = math.nan
+    return out_l, out_c
+
+
+@nb.njit(cache=True, nogil=True)
+def _score_row(line, col, row, lines, columns, flat_sign, edge_px, mask, use_mask, out):
+    rows, cols = line.shape
+    i = np.int64(row)   # prange's index may be unsigned: i - 1 would turn float
+    for k in range(cols):
+        ln = line[i, k]
+        if not ln == ln:
+            out[i, k] = math.nan
+            continue
+        c = col[i, k]
+        i0 = i - 1 if i > 0 and line[i - 1, k] == line[i - 1, k] else i
+        i1 = i + 1 if i < rows - 1 and line[i + 1, k] == line[i + 1, k] else i
+        k0 = k - 1 if k > 0 and line[i, k - 1] == line[i, k - 1] else k
+        k1 = k + 1 if k < cols - 1 and line[i, k + 1] == line[i, k + 1] else k
+        if i1 == i0 or k1 == k0:
+            out[i, k] = 1e-9
+            continue
+        dl_dr = (line[i1, k] - line[i0, k]) / (i1 - i0)
+        dc_dr = (col[i1, k] - col[i0, k]) / (i1 - i0)
+        dl_dc = (line[i, k1] - line[i, k0]) / (k1 - k0)
+        dc_dc = (col[i, k1] - col[i, k0]) / (k1 - k0)
+        det = (dl_dr * dc_dc - dl_dc * dc_dr) * flat_sign
+        edge = min(ln + 0.5, lines - 0.5 - ln, c + 0.5, columns - 0.5 - c)
+        ramp = min(max(edge / edge_px, 1.0 / edge_px), 1.0)
+        s = abs(det) * ramp + 1e-9
+        if det < 0 or (use_mask and mask[i, k] > 0):
+            s = -s
+        out[i, k] = s
+
+
+@_sized(lambda line, *a: line.size)
+def mosaic_score(line, col, lines, columns, flat_sign, edge_px, mask):
+    """The mosaic score of every pixel (:func:`sargeo.ortho.mosaic_score`): |det| of the
+    map -> image Jacobian by central differences (one-sided at the tile border and next to
+    nodata), times the border ramp; negative where the Jacobian's sign is not that of flat
+    ground or ``mask`` (same shape, or 0 x 0 for none) is non-zero; NaN without data."""
+    rows = line.shape[0]
+    out = np.empty(line.shape, dtype=np.float32)
+    use_mask = mask.shape[0] == rows
+    for i in nb.prange(rows):
+        _score_row(line, col, i, lines, columns, flat_sign, edge_px, mask, use_mask, out)
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def finite_bounds(line, col):
+    """(min line, max line, min column, max column) over the finite entries (NaN if none)."""
+    lmin = cmin = math.inf
+    lmax = cmax = -math.inf
+    fl = line.ravel()
+    fc = col.ravel()
+    for i in range(fl.size):
+        a = fl[i]
+        if a == a:
+            b = fc[i]
+            lmin = min(lmin, a)
+            lmax = max(lmax, a)
+            cmin = min(cmin, b)
+            cmax = max(cmax, b)
+    if lmin == math.inf:
+        return math.nan, math.nan, math.nan, math.nan
+    return lmin, lmax, cmin, cmax
+
+
+@_sized(lambda line, *a: line.size)
+def remap_maps(line, col, r0, c0, sr, sc):
+    """cv2.remap's (map_x, map_y), float32, of pixel-centre (line, column) in a source window
+    starting at (r0, c0) and decimated by (sr, sc); -1 where line is NaN."""
+    rows, cols = line.shape
+    mx = np.empty((rows, cols), dtype=np.float32)
+    my = np.empty((rows, cols), dtype=np.float32)
+    for i in nb.prange(rows):
+        for k in range(cols):
+            a = line[i, k]
+            if a == a:
+                my[i, k] = (a - r0 + 0.5) / sr - 0.5
+                mx[i, k] = (col[i, k] - c0 + 0.5) / sc - 0.5
+            else:
+                my[i, k] = -1.0
+                mx[i, k] = -1.0
+    return mx, my
