@@ -363,6 +363,7 @@ def _block(args, models, rasters, dem, grid, options, mosaic_layers, tags, remot
              "orthos in %s%s; %.1f s", res.tiles_computed, res.tiles_skipped, res.data_pixels,
              len(res.scene_paths), out_dir, f", mosaic {res.mosaic_path}" if res.mosaic_path
              else "", res.seconds.get("total", 0.0))
+    log.info("stage seconds: %s", ", ".join(f"{k} {v:.1f}" for k, v in res.seconds.items()))
     if args.quicklook and res.mosaic_path:
         quicklook(res.mosaic_path, args.quicklook)
     return 0

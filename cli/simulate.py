@@ -1,33 +1,42 @@
 """Write a synthetic block with its truth (SPEC section 7 layout).
 
   sargeo simulate PRESET --out DIR [--seed N] [--blunders FRACTION] [--noise-px S]
-                  [--images [--looks L] [--image-area-m M]]
+                  [--images [--looks L] [--image-area-m M]] [--pixel-scale K] [--overwrite]
 
 PRESET ``dengfeng`` is the paper's block (99 airborne X-band scenes in 6 east + 5 west strips;
 its full-size images are 12 G pixels: --image-area-m renders a square at the centre);
 ``small`` is a 12-scene block for quick tests; ``pair`` two overlapping scenes (one east-,
 one west-flying) small enough to render in a few seconds with --images. DIR/README.md
-documents the error model.
+documents the error model. The block is built in a temporary folder beside DIR and renamed
+when complete, so an interrupted run leaves no DIR that looks usable; an existing non-empty
+DIR is refused unless --overwrite.
 """
 
 from __future__ import annotations
 
-from .common import log
+from .common import log, non_negative_float, positive_float, positive_int
 
 
 def add_arguments(p):
     p.add_argument("preset", metavar="PRESET", help="dengfeng, small or pair")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--blunders", type=float, default=None,
+    p.add_argument("--blunders", type=non_negative_float, default=None,
                    help="fraction of measurements given 15-40 px blunders (default 0)")
-    p.add_argument("--noise-px", type=float, default=None,
+    p.add_argument("--noise-px", type=non_negative_float, default=None,
                    help="measurement noise sigma in px (default 0.5)")
     p.add_argument("--images", action="store_true",
                    help="render every scene's amplitude image (forward from radar pixels to the "
                         "DEM; a few M pixels/s: use the 'pair' preset for a quick look)")
-    p.add_argument("--looks", type=int, default=1, help="speckle looks of rendered images")
-    p.add_argument("--image-area-m", type=float, default=None,
+    p.add_argument("--looks", type=positive_int, default=1,
+                   help="speckle looks of rendered images (default 1)")
+    p.add_argument("--pixel-scale", type=positive_int, default=1,
+                   help="pixels this many times larger in both directions (same ground "
+                        "coverage; dengfeng with 4: 1.24 m x 1.0 m pixels, 0.7 G pixels "
+                        "for the 99 images)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing non-empty DIR")
+    p.add_argument("--image-area-m", type=positive_float, default=None,
                    help="with --images: render only the pixels that image a square of this "
                         "side at the block centre (zero elsewhere; scenes not seeing it get no "
                         "image), so that the full-size dengfeng block fits on disk")
@@ -35,7 +44,14 @@ def add_arguments(p):
 
 def run(args) -> int:
     from sargeo.errors import InputError
-    from sargeo.simulate import preset, simulate_block, write_block
+    from pathlib import Path
+    from sargeo.simulate import preset, scaled, simulate_block, write_block
+    out = Path(args.out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not args.overwrite:
+        raise InputError(args.out, "--out", "a new or empty folder (or --overwrite)",
+                         got="a file" if not out.is_dir() else "a folder with files")
+    from .common import check_writable_folder
+    check_writable_folder(out.parent if str(out.parent) else Path("."), "--out", args.out)
     kw = {}
     if args.blunders is not None:
         if not 0 <= args.blunders < 1:
@@ -45,7 +61,7 @@ def run(args) -> int:
         if not args.noise_px >= 0:
             raise InputError("--noise-px", "value", "a non-negative number", got=args.noise_px)
         kw["sigma_px"] = args.noise_px
-    p = preset(args.preset, **kw)
+    p = scaled(preset(args.preset, **kw), args.pixel_scale)
     log.info("simulating preset %s (seed %d)", p.name, args.seed)
     block = simulate_block(p, args.seed)
     images = None
@@ -62,7 +78,30 @@ def run(args) -> int:
         log.info("rendering %d images (up to %.1f M pixels)", len(block.scenes), total / 1e6)
         images = render_images(block, looks=args.looks, area_m=args.image_area_m,
                                progress=lambda k, n: log.info("rendered %d of %d", k, n))
-    write_block(block, args.out, images)
+    _write_atomically(out, lambda tmp: write_block(block, tmp, images))
     log.info("%d scenes, %d points, %d measurements written to %s", len(block.scenes),
              len(block.point_ids), block.meas_point.size, args.out)
     return 0
+
+
+def _write_atomically(out, write):
+    """Build the block in a hidden folder beside ``out``, then rename it into place (an
+    existing ``out`` is replaced only once the new block is complete)."""
+    import shutil
+    import tempfile
+    from pathlib import Path
+    parent = out.parent if str(out.parent) else Path(".")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
+    try:
+        write(tmp)
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=parent))
+            old.rmdir()
+            out.rename(old) if out.is_dir() else out.unlink()
+            tmp.rename(out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

@@ -80,6 +80,18 @@ PRESETS = {
 }
 
 
+def scaled(p: Preset, pixel_scale: int) -> Preset:
+    """``p`` with pixels ``pixel_scale`` times larger in both directions (same ground
+    coverage, lines and columns divided); the pixel biases keep their size in metres."""
+    if pixel_scale == 1:
+        return p
+    return replace(p, lines=p.lines // pixel_scale, columns=p.columns // pixel_scale,
+                   range_pixel_m=p.range_pixel_m * pixel_scale,
+                   azimuth_pixel_m=p.azimuth_pixel_m * pixel_scale,
+                   range_bias_px=p.range_bias_px / pixel_scale,
+                   azimuth_bias_px=p.azimuth_bias_px / pixel_scale)
+
+
 def preset(name: str, **overrides) -> Preset:
     try:
         p = PRESETS[name]

@@ -1,0 +1,208 @@
+"""The whole pipeline on the whole paper block: simulate -> match -> adjust -> ortho + mosaic.
+
+    python benchmarks/bench_block.py [--dir DIR] [--pixel-scale 4] [--spacing 400]
+                                     [--workers 2] [--skip-single]
+
+1. `sargeo simulate dengfeng --images --pixel-scale K` (99 scenes, 1.24 m x 1.0 m pixels at
+   K = 4: 0.73 G pixels; cached in DIR);
+2. `sargeo match` of all 99 scenes (tie points every --spacing metres, the known points
+   transferred from their reference measurement);
+3. `sargeo adjust` with the 5-GCP layout, self-calibration;
+4. `sargeo ortho --out-dir --mosaic --layers source` with the adjusted orientation on a
+   --workers LocalCluster, again in one process (--workers 0) unless --skip-single, and with
+   the POS orientation (no mosaic);
+5. seams: phase correlation of every pair of overlapping per-scene orthos (log amplitude,
+   256 x 256 px windows wholly inside both), in output pixels, adjusted vs POS;
+6. the time of 1,000 scenes of 117 M pixels on N workers, from the measured cost per output
+   pixel.
+
+Every stage prints its wall time and throughput.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def sargeo(*argv, log=None):
+    cmd = [sys.executable, "-m", "sargeo_cli.main", *[str(a) for a in argv]]
+    t0 = time.perf_counter()
+    with open(log, "a") if log else open(os.devnull, "w") as fh:
+        r = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT)
+    dt = time.perf_counter() - t0
+    if r.returncode not in (0,):
+        raise SystemExit(f"{' '.join(cmd)} failed ({r.returncode}); see {log}")
+    return dt
+
+
+def stage_seconds(log):
+    """The 'stage seconds' line the ortho command logs last."""
+    for line in reversed(Path(log).read_text().splitlines()):
+        if "stage seconds:" in line:
+            return dict((k, float(v)) for k, v in (p.split() for p in
+                                                   line.split("stage seconds:")[1].split(",")))
+    return {}
+
+
+def windows_of(folder):
+    """Per-scene ortho: (data, row offset, col offset) on the common grid."""
+    import rasterio
+    out = {}
+    ref = None
+    for p in sorted(Path(folder).glob("*.tif")):
+        with rasterio.open(p) as ds:
+            t = ds.transform
+            if ref is None:
+                ref = (t.c, t.f, t.a)
+            out[p.stem] = (ds.read(1, out_dtype=np.float32),
+                           int(round((t.f - ref[1]) / t.e)), int(round((t.c - ref[0]) / t.a)))
+    return out
+
+
+def seam_shifts(folder, win=256, min_response=0.05):
+    """|shift| (output px) of every overlapping pair, by phase correlation of log amplitude
+    in a window wholly inside both orthos."""
+    import cv2
+    w = windows_of(folder)
+    ids = sorted(w)
+    shifts = {}
+    for i, a in enumerate(ids):
+        da, ra, ca = w[a]
+        for b in ids[i + 1:]:
+            db, rb, cb = w[b]
+            r0, c0 = max(ra, rb), max(ca, cb)
+            r1 = min(ra + da.shape[0], rb + db.shape[0])
+            c1 = min(ca + da.shape[1], cb + db.shape[1])
+            if r1 - r0 < win or c1 - c0 < win:
+                continue
+            pa = da[r0 - ra:r1 - ra, c0 - ca:c1 - ca]
+            pb = db[r0 - rb:r1 - rb, c0 - cb:c1 - cb]
+            both = (np.isfinite(pa) & np.isfinite(pb) & (pa > 0) & (pb > 0)).astype(np.uint8)
+            # the window centre farthest inside the common area
+            dist = cv2.distanceTransform(both, cv2.DIST_L1, 3)
+            if dist.max() < win / 2:
+                continue
+            y, x = np.unravel_index(np.argmax(dist), dist.shape)
+            sl = (slice(y - win // 2, y + win // 2), slice(x - win // 2, x + win // 2))
+            la = cv2.blur(np.log(pa[sl]).astype(np.float64), (3, 3))
+            lb = cv2.blur(np.log(pb[sl]).astype(np.float64), (3, 3))
+            hann = cv2.createHanningWindow((win, win), cv2.CV_64F)
+            (dx, dy), resp = cv2.phaseCorrelate(la - la.mean(), lb - lb.mean(), hann)
+            if resp >= min_response:
+                shifts[(a, b)] = float(np.hypot(dx, dy))
+    return shifts
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dir", default="/tmp/sargeo-bench-block")
+    ap.add_argument("--pixel-scale", type=int, default=4)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--spacing", type=float, default=400.0)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--skip-single", action="store_true")
+    a = ap.parse_args()
+    d = Path(a.dir)
+    blk = d / f"dengfeng-x{a.pixel_scale}-s{a.seed}"
+    log = d / "bench_block.log"
+    d.mkdir(parents=True, exist_ok=True)
+    print(f"work folder {d} (log {log})")
+    if not (blk / "images").exists():
+        dt = sargeo("simulate", "dengfeng", "--images", "--pixel-scale", a.pixel_scale,
+                    "--seed", a.seed, "--out", blk, "--overwrite", log=log)
+        print(f"simulate: {dt:.0f} s")
+    import rasterio
+    scenes = sorted((blk / "scenes").glob("*.json"))
+    px = 0
+    for p in (blk / "images").glob("*.tif"):
+        with rasterio.open(p) as ds:
+            px += ds.width * ds.height
+    print(f"block: {len(scenes)} scenes, {px / 1e9:.2f} G image pixels")
+    ties = d / "ties.csv"
+    if not ties.exists():
+        dt = sargeo("match", blk / "scenes", "--dem", blk / "dem.tif", "--out", ties,
+                    "--spacing", a.spacing, "--points", blk / "points.csv",
+                    "--reference-measurements", blk / "measurements.csv", "--report",
+                    d / "match.json", log=log)
+        rep = json.loads((d / "match.json").read_text())
+        print(f"match: {dt:.0f} s (command; matching {rep['seconds']:.0f} s), "
+              f"{rep['candidates']} candidates, {rep['points_measured']} points with "
+              f"{rep['measurements']} measurements, {rep['pairs_per_second']:.1f} pair "
+              f"measurements/s, tie points per overlap min "
+              f"{rep['tie_points_per_overlap']['min']}, median "
+              f"{rep['tie_points_per_overlap']['median']:g}")
+    n_meas = sum(1 for _ in open(ties)) - 1
+    layouts = json.loads((blk / "gcp_layouts.json").read_text())
+    ori = d / "adjusted.json"
+    dt = sargeo("adjust", blk / "scenes", "--measurements", ties, "--points",
+                blk / "points.csv", "--control", ",".join(layouts["5"]), "--self-calibration",
+                "--out", ori, "--report", d / "adjust.json", "--points-out",
+                d / "adjusted.csv", log=log)
+    rep = json.loads((d / "adjust.json").read_text())
+    chk = rep.get("check", {})
+    print(f"adjust: {dt:.1f} s (command), {n_meas} measurements, sigma0 "
+          f"{rep.get('sigma0', float('nan')):.3f}, check RMS plane/height "
+          f"{chk.get('rms_plane_m', float('nan')):.3f}/{chk.get('rms_height_m', float('nan')):.3f}"
+          f" m at {chk.get('count', 0)} check points")
+    runs = [("adjusted", a.workers, True, ori)]
+    if not a.skip_single:
+        runs.append(("adjusted", 0, True, ori))
+    runs.append(("pos", a.workers, False, None))
+    out_px = {}
+    for name, workers, mosaic, orientation in runs:
+        od = d / f"ortho-{name}-w{workers}"
+        argv = ["ortho", blk / "scenes", "--dem", blk / "dem.tif", "--out-dir", od,
+                "--workers", workers]
+        if orientation is not None:
+            argv += ["--orientation", orientation]
+        if mosaic:
+            argv += ["--mosaic", od / "mosaic.tif", "--layers", "source"]
+        open(log, "a").write(f"--- ortho {name} workers {workers}\n")
+        dt = sargeo(*argv, log=log)
+        st = stage_seconds(log)
+        opx = 0
+        for p in od.glob("*.tif"):
+            if p.name != "mosaic.tif":
+                with rasterio.open(p) as ds:
+                    opx += ds.width * ds.height
+        out_px[(name, workers)] = (opx, st)
+        mos = ""
+        if mosaic:
+            with rasterio.open(od / "mosaic.tif") as ds:
+                mos = (f", mosaic {ds.width} x {ds.height} in {st.get('mosaic', 0):.0f} s "
+                       f"({ds.width * ds.height / max(st.get('mosaic', 1e-9), 1e-9) / 1e6:.1f}"
+                       " M px/s)")
+        print(f"ortho ({name}, {'workers ' + str(workers) if workers else 'one process'}): "
+              f"{dt:.0f} s in all; tiles {st.get('tiles', 0):.0f} s = "
+              f"{opx / max(st.get('tiles', 1e-9), 1e-9) / 1e6:.2f} M output px/s over "
+              f"{opx / 1e6:.0f} M px of scene windows; scene COGs {st.get('scene_cogs', 0):.0f}"
+              f" s{mos}")
+    if not a.skip_single:
+        w2 = out_px[("adjusted", a.workers)][1].get("tiles", np.nan)
+        w0 = out_px[("adjusted", 0)][1].get("tiles", np.nan)
+        print(f"LocalCluster of {a.workers} vs one process, tile stage: {w2:.1f} s vs "
+              f"{w0:.1f} s ({(w2 / w0 - 1) * 100:+.1f} %)")
+    for name in ("adjusted", "pos"):
+        s = seam_shifts(d / f"ortho-{name}-w{a.workers}")
+        v = np.array(list(s.values()))
+        print(f"seams ({name} orientation): {v.size} overlapping pairs, |shift| median "
+              f"{np.median(v):.3f} px, 90th percentile {np.percentile(v, 90):.3f} px, max "
+              f"{v.max():.3f} px")
+    opx, st = out_px[("adjusted", a.workers)]
+    per_px = st.get("tiles", np.nan) * a.workers / opx        # worker-seconds per output px
+    ratio = opx / px                                           # output px per image px
+    total = 1000 * 117e6 * ratio * per_px
+    print(f"cost {per_px * 1e9:.0f} worker-ns per output pixel ({ratio:.2f} output px per "
+          f"image px at this resolution); 1,000 scenes of 117 M px: {total / 3600:.1f} "
+          f"worker-hours, {total / 3600 / 16:.1f} h on 16 workers, {total / 3600 / 64:.2f} h "
+          f"on 64 (tiles only)")
+
+
+if __name__ == "__main__":
+    main()
