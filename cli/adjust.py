@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import (add_crs_arg, add_prior_args, finite_or_null, load_scene, log, priors_from,
+from .common import (add_crs_arg, add_prior_args, finite_or_null, load_scene, log, positive_float,
+                     priors_from,
                      scene_files)
 
 
@@ -33,7 +34,7 @@ def add_arguments(p):
     p.add_argument("--self-calibration", action="store_true", help="estimate dx0, dy0 per sensor")
     p.add_argument("--group-by", choices=["scene", "strip"], default="scene")
     p.add_argument("--model", choices=["rcd", "rd"], default="rcd")
-    p.add_argument("--gcp-sigma-m", type=float, default=0.1,
+    p.add_argument("--gcp-sigma-m", type=positive_float, default=0.1,
                    help="GCP sigma where the points file gives none (m)")
     p.add_argument("--no-robust", action="store_true", help="no reweighting or rejection")
     p.add_argument("--out", required=True, help="orientation JSON")
@@ -68,7 +69,11 @@ def run(args) -> int:
     from sargeo.geodesy import parse_crs, to_ecef
     from sargeo.io.points_csv import read_ground_points, read_measurements
 
+    from .common import check_output_file
     crs = parse_crs(args.crs)
+    for flag in ("out", "report", "points_out", "plot"):
+        if getattr(args, flag, None):
+            check_output_file(getattr(args, flag), "--" + flag.replace("_", "-"))
     files = scene_files(args.scenes)
     if not files:
         raise InputError("SCENES", "(arguments)", "at least one scene file")
@@ -123,9 +128,12 @@ def run(args) -> int:
                              group_by=args.group_by, priors=priors_from(args),
                              robust=not args.no_robust)
 
-    def progress(it, cost):
-        log.info("iteration %2d  weighted sum of squares %.6g", it, cost)
+    def progress(it, cost, phase):
+        log.info("iteration %2d  %-28s weighted sum of squares %.6g", it, phase, cost)
     result = adjust(problem, opts, progress)
+    from sargeo.adjustment import CONVERGED
+    if result.converged:
+        log.info("converged after %d iterations: %s", result.iterations, CONVERGED)
     report = build_report(problem, result, opts)
     _write_outputs(args, problem, result, report, crs)
     print(summary_table(report))
@@ -209,8 +217,10 @@ def _write_outputs(args, problem, result, report, crs):
     write_text(args.report, json.dumps(finite_or_null(report), indent=1) + "\n")
     x, y, z = from_ecef(result.points_ecef, crs)
     sd = result.point_sd_enu if result.point_sd_enu is not None else np.full((len(x), 3), np.nan)
+    from .common import coordinate_decimals
     write_csv(args.points_out, ["id", "x", "y", "z", "sx", "sy", "sz"],
-              [(i, a, b, c, *s) for i, a, b, c, s in zip(problem.point_ids, x, y, z, sd)])
+              [(i, a, b, c, *s) for i, a, b, c, s in zip(problem.point_ids, x, y, z, sd)],
+              coordinate_decimals(crs))
     if args.plot:
         from sargeo.plots import residual_plot
         residual_plot(args.plot, problem, result)

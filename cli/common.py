@@ -44,6 +44,35 @@ def finite_or_null(obj):
     return obj
 
 
+def coordinate_decimals(crs) -> dict:
+    """CSV decimals of ground coordinates in ``crs`` (and their sigmas): degrees to about
+    0.01 mm, metres to 0.1 mm."""
+    from sargeo.io.points_csv import DECIMALS
+    xy = DECIMALS["deg"] if crs.is_geographic else DECIMALS["m"]
+    return {"x": xy, "y": xy, "z": DECIMALS["m"], "sx": DECIMALS["m"], "sy": DECIMALS["m"],
+            "sz": DECIMALS["m"]}
+
+
+IMAGE_DECIMALS = {"line": 6, "column": 6, "sigma_px": 4}
+
+
+def check_orientation_covers(orientation, scenes, source, allow: bool):
+    """InputError naming the scenes that ``orientation`` holds no group for, unless
+    ``allow`` (then they get only their sensor's calibration, with a warning)."""
+    from sargeo.errors import InputError
+    if orientation is None:
+        return
+    missing = [s.id for s in scenes if orientation.group_of(s.id) is None]
+    if not missing:
+        return
+    names = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5
+                                      else "")
+    if not allow:
+        raise InputError(source, "groups", "a group for every scene (--allow-uncorrected "
+                         "applies only the calibration to the others)", got="none for " + names)
+    log.warning("%s holds no correction for %s: calibration only", source, names)
+
+
 def load_orientation(path):
     if path is None:
         return None
@@ -55,7 +84,11 @@ def add_model_args(p, orientation=True):
     p.add_argument("--model", default="rcd", choices=["rd", "leberl", "rcd", "rcp"],
                    help="sensor model (default rcd)")
     if orientation:
-        p.add_argument("--orientation", help="sargeo-orientation/1 JSON to apply")
+        p.add_argument("--orientation", help="sargeo-orientation/1 JSON to apply (from "
+                       "'sargeo adjust' or 'sargeo orient --resect')")
+        p.add_argument("--allow-uncorrected", action="store_true",
+                       help="accept an --orientation that holds no group for a scene (that "
+                            "scene then gets only its sensor's calibration)")
 
 
 def add_crs_arg(p):
@@ -65,14 +98,19 @@ def add_crs_arg(p):
 
 
 def add_prior_args(p):
-    p.add_argument("--pos-sigma-m", type=float, default=10.0, help="a0, b0, c0 (m)")
-    p.add_argument("--pos-drift-sigma-mps", type=float, default=0.1, help="a1, b1, c1 (m/s)")
-    p.add_argument("--att-sigma-deg", type=float, default=0.5, help="f0, g0 (deg)")
-    p.add_argument("--att-drift-sigma-degps", type=float, default=0.01, help="f1, g1 (deg/s)")
-    p.add_argument("--vel-sigma-mps", type=float, default=0.5,
+    p.add_argument("--pos-sigma-m", type=positive_float, default=10.0,
+                   help="a0, b0, c0 (m; default 10)")
+    p.add_argument("--pos-drift-sigma-mps", type=positive_float, default=0.1,
+                   help="a1, b1, c1 (m/s; default 0.1)")
+    p.add_argument("--att-sigma-deg", type=positive_float, default=0.5,
+                   help="f0, g0 (deg; default 0.5)")
+    p.add_argument("--att-drift-sigma-degps", type=positive_float, default=0.01,
+                   help="f1, g1 (deg/s; default 0.01)")
+    p.add_argument("--vel-sigma-mps", type=positive_float, default=0.5,
                    help="velocity offset of the rd model (m/s)")
-    p.add_argument("--cal-sigma-px", type=float, default=50.0, help="dx0, dy0 (px)")
-    p.add_argument("--sigma-px", type=float, default=0.5,
+    p.add_argument("--cal-sigma-px", type=positive_float, default=50.0,
+                   help="dx0, dy0 (px; default 50)")
+    p.add_argument("--sigma-px", type=positive_float, default=0.5,
                    help="image measurement sigma where the file gives none (px)")
 
 
@@ -115,8 +153,6 @@ non_negative_int = _number(int, lambda v: v >= 0, "an integer >= 0")
 def check_output_file(path, what="--out"):
     """Fail fast (before any work) if ``path`` cannot be written: a folder, under a regular
     file, or in a folder that does not accept new files."""
-    import os
-    import tempfile
     from sargeo.errors import InputError
     p = Path(path)
     if p.is_dir():

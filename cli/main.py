@@ -108,7 +108,10 @@ def main(argv=None) -> int:
     root = logging.getLogger("sargeo")
     root.propagate = False
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:      # usage errors (one line, exit 2), --help, --version
+        return int(exc.code or 0)
     if "--debug" in argv:
         args.debug = True
     try:

@@ -20,27 +20,28 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import (Progress, add_crs_arg, add_model_args, finite_or_null, load_orientation,
+from .common import (Progress, add_crs_arg, add_model_args, finite_float, finite_or_null,
+                     load_orientation, positive_float,
                      load_scene, log, scene_files)
 
 
 def add_arguments(p):
     p.add_argument("scenes", nargs="+", metavar="SCENE", help="scene files or folders")
     p.add_argument("--dem", required=True, help="DEM GeoTIFF (ellipsoidal heights)")
-    p.add_argument("--geoid-offset-m", type=float, default=0.0,
+    p.add_argument("--geoid-offset-m", type=finite_float, default=0.0,
                    help="added to the DEM heights to make them ellipsoidal")
     p.add_argument("--out", required=True, help="measurements CSV for sargeo adjust")
-    p.add_argument("--spacing", type=float, default=150.0,
+    p.add_argument("--spacing", type=positive_float, default=150.0,
                    help="candidate grid spacing on the ground (m, default 150)")
     p.add_argument("--points", help="known points CSV (id,x,y,z...) to measure as well")
     p.add_argument("--reference-measurements",
                    help="measurements CSV: the first row of a known point is its reference "
                         "measurement, transferred to the other scenes")
-    p.add_argument("--template-m", type=float, default=None,
+    p.add_argument("--template-m", type=positive_float, default=None,
                    help="fine template side on the ground (m, default 140)")
-    p.add_argument("--pos-sigma-m", type=float, default=2.0,
+    p.add_argument("--pos-sigma-m", type=positive_float, default=2.0,
                    help="POS position uncertainty per axis (m): sizes the search windows")
-    p.add_argument("--range-sigma-m", type=float, default=3.0,
+    p.add_argument("--range-sigma-m", type=positive_float, default=3.0,
                    help="range delay uncertainty (m): sizes the search windows")
     p.add_argument("--seed", type=int, default=0, help="random seed of the RANSAC rejection")
     p.add_argument("--report", help="report JSON (overlaps, quality, rejected)")
@@ -82,6 +83,8 @@ def _views(files, args, dem):
                            f"{scene.image.lines} x {scene.image.columns}")
             img.close()
             continue
+        from .common import check_orientation_covers
+        check_orientation_covers(orientation, [scene], args.orientation, args.allow_uncorrected)
         model = make_model(scene, args.model, orientation)
         lon, lat = footprint(model, None, samples=6)
         h = dem.sample_geodetic(lon, lat)
@@ -103,6 +106,10 @@ def run(args) -> int:
         v = getattr(args, name)
         if v is not None:
             _positive("--" + name.replace("_", "-"), v)
+    from .common import check_output_file
+    for flag in ("out", "report", "plot"):
+        if getattr(args, flag, None):
+            check_output_file(getattr(args, flag), "--" + flag)
     files = scene_files(args.scenes)
     if not files:
         raise InputError("SCENES", "(arguments)", "at least one scene file")
@@ -142,7 +149,9 @@ def run(args) -> int:
     seconds = time.perf_counter() - t0
     rows = [(cand.ids[p], ids[s], ln, co, sg) for p, s, ln, co, sg in
             zip(res.meas_point, res.meas_view, res.meas_line, res.meas_column, res.meas_sigma)]
-    write_csv(args.out, ["point_id", "scene_id", "line", "column", "sigma_px"], rows)
+    from .common import IMAGE_DECIMALS
+    write_csv(args.out, ["point_id", "scene_id", "line", "column", "sigma_px"], rows,
+              IMAGE_DECIMALS)
     summary = _summary(res, seconds, skipped)
     _print_summary(summary)
     if args.report:

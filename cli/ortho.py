@@ -26,9 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import (Progress, add_model_args, check_free_space, check_output_file,
+from .common import (Progress, add_model_args, check_free_space, check_orientation_covers,
+                     check_output_file,
                      check_writable_folder, finite_float, load_orientation, load_scene, log,
-                     non_negative_float, non_negative_int, positive_int, scene_files)
+                     non_negative_float, non_negative_int, positive_float, positive_int,
+                     scene_files)
 
 
 def add_arguments(p):
@@ -77,11 +79,8 @@ def add_arguments(p):
     p.add_argument("--exact", action="store_true",
                    help="solve the geometry at every pixel (default: exact on a coarse grid at "
                         "three heights, interpolated, checked per tile to 0.01 px)")
-    p.add_argument("--max-pixels", type=float, default=4e9,
+    p.add_argument("--max-pixels", type=positive_float, default=4e9,
                    help="refuse an output grid of more pixels than this (default 4e9)")
-    p.add_argument("--allow-uncorrected", action="store_true",
-                   help="accept an --orientation that does not hold a scene (that scene gets "
-                        "only its sensor's calibration)")
     p.add_argument("--quicklook", help="also write a PNG quick look (alpha 0 on nodata)")
     blk = p.add_argument_group("block production (--out-dir)")
     blk.add_argument("--workers", type=non_negative_int, default=None,
@@ -197,13 +196,7 @@ def _run(args, paths, layers, mosaic_layers, remote) -> int:
     from sargeo.io.raster import read_dem
     dem = read_dem(args.dem, geoid_offset_m=args.geoid_offset_m)
     orientation = load_orientation(args.orientation)
-    if orientation is not None and not args.allow_uncorrected:
-        missing = [s.id for s in scenes if orientation.group_of(s.id) is None]
-        if missing:
-            raise InputError(args.orientation, "groups", "a group for every scene "
-                             "(--allow-uncorrected to use only the calibration)",
-                             got="none for " + ", ".join(missing[:5])
-                             + (f" and {len(missing) - 5} more" if len(missing) > 5 else ""))
+    check_orientation_covers(orientation, scenes, args.orientation, args.allow_uncorrected)
     from sargeo.models import make_model
     models = [make_model(sc, args.model, orientation) for sc in scenes]
     from sargeo.ortho import OrthoOptions, dem_coverage

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import add_crs_arg, add_model_args, load_orientation, load_scene, log
+from .common import (add_crs_arg, add_model_args, finite_float, load_orientation, load_scene,
+                     log)
 
 
 def add_arguments(p):
@@ -21,9 +22,9 @@ def add_arguments(p):
     p.add_argument("--points", required=True, help="input CSV")
     p.add_argument("--out", required=True, help="output CSV")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--height", type=float, help="ellipsoidal height (m) for --to ground")
+    g.add_argument("--height", type=finite_float, help="ellipsoidal height (m) for --to ground")
     g.add_argument("--dem", help="DEM GeoTIFF (ellipsoidal heights) for --to ground")
-    p.add_argument("--geoid-offset-m", type=float, default=0.0,
+    p.add_argument("--geoid-offset-m", type=finite_float, default=0.0,
                    help="added to DEM heights (for a DEM of orthometric heights)")
     add_crs_arg(p)
     add_model_args(p)
@@ -35,21 +36,30 @@ def run(args) -> int:
     from sargeo.io.points_csv import read_ground_points, read_measurements, write_csv
     from sargeo.models import STATUS_TEXT, make_model
 
+    from .common import (IMAGE_DECIMALS, check_orientation_covers, check_output_file,
+                         coordinate_decimals)
     crs = parse_crs(args.crs)
+    check_output_file(args.out)
     scene = load_scene(args.scene)
-    model = make_model(scene, args.model, load_orientation(args.orientation))
+    orientation = load_orientation(args.orientation)
+    check_orientation_covers(orientation, [scene], args.orientation, args.allow_uncorrected)
+    model = make_model(scene, args.model, orientation)
     if args.to == "image":
         pts = read_ground_points(args.points)
         ecef = to_ecef(pts.xyz[:, 0], pts.xyz[:, 1], pts.xyz[:, 2], crs)
         proj = model.ground_to_image(ecef)
         write_csv(args.out, ["id", "line", "column"],
-                  [(i, li, c) for i, li, c in zip(pts.ids, proj.line, proj.column)])
+                  [(i, li, c) for i, li, c in zip(pts.ids, proj.line, proj.column)],
+                  IMAGE_DECIMALS)
         for code in np.unique(proj.status[~proj.valid]):
             log.warning("%d of %d points have no image position: %s", np.sum(proj.status == code),
                         len(pts.ids), STATUS_TEXT[int(code)])
         inside = proj.valid & scene.image.contains(proj.line, proj.column)
         if np.sum(proj.valid & ~inside):
             log.warning("%d points project outside the image extent", np.sum(proj.valid & ~inside))
+        if not proj.valid.any():
+            log.error("no point has an image position%s", _likely_cause(pts.xyz, crs, model))
+            return 1
         return 0
     if args.height is None and args.dem is None:
         raise InputError("--to ground", "--height/--dem", "one of --height H or --dem DEM")
@@ -64,8 +74,32 @@ def run(args) -> int:
     sol = image_to_ground(model, meas.line, meas.column, height=args.height, dem=dem)
     x, y, z = from_ecef(sol.ecef, crs)
     write_csv(args.out, ["id", "x", "y", "z"],
-              [(i, a, b, c) for i, a, b, c in zip(meas.point_ids, x, y, z)])
+              [(i, a, b, c) for i, a, b, c in zip(meas.point_ids, x, y, z)],
+              coordinate_decimals(crs))
     if np.sum(~sol.converged):
         log.warning("%d of %d points have no ground solution", np.sum(~sol.converged),
                     len(meas.point_ids))
+    if not sol.converged.any():
+        log.error("no point has a ground solution: are the lines and columns of this scene, "
+                  "and does %s reach the ground?", "the DEM" if args.dem else "--height")
+        return 1
     return 0
+
+
+def _likely_cause(xyz, crs, model) -> str:
+    """A hint for a file whose every point misses the image: swapped longitude/latitude, or
+    points far from the scene."""
+    from sargeo.geodesy import from_ecef, to_ecef
+    from sargeo.ortho import footprint
+    lon, lat = footprint(model, None)
+    if lon.size == 0 or not crs.is_geographic:
+        return ""
+    x, y = xyz[:, 0], xyz[:, 1]
+    c_lon, c_lat = float(np.mean(lon)), float(np.mean(lat))
+    d = np.hypot(x - c_lon, y - c_lat).min()
+    d_sw = np.hypot(y - c_lon, x - c_lat).min()
+    if d_sw < 0.5 < d:
+        return (": the x and y columns look swapped (x is longitude, y latitude in "
+                f"{crs.name}; the scene is near lon {c_lon:.3f}, lat {c_lat:.3f})")
+    return (f": the points are far from the scene (near lon {c_lon:.3f}, lat {c_lat:.3f}); "
+            "check --crs and the x/y columns")

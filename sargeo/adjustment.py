@@ -535,12 +535,27 @@ def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, heigh
 
 def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
            progress: Optional[Callable] = None) -> AdjustmentResult:
-    """Adjust the block; ``progress(iteration, cost)`` is called after every iteration."""
+    """Adjust the block; ``progress(iteration, cost, phase)`` is called after every
+    iteration, ``phase`` naming the stage it belongs to (see :data:`PHASES`)."""
     # the compiled kernels use every core; BLAS threads spinning after each factorisation
     # would take the cores from them (measured: 30 % slower), so BLAS runs on one thread
     from threadpoolctl import threadpool_limits
     with threadpool_limits(limits=1, user_api="blas"):
         return _adjust(problem, opts, progress)
+
+
+#: the stages of an adjustment, as ``progress`` names them. The cost is the weighted sum of
+#: squares of the current stage: Huber weights and a changed set of rays change it, so it
+#: is comparable only within one stage.
+PHASES = {"huber": "Huber reweighting", "gauss-newton": "Gauss-Newton",
+          "rejection": "rejection round", "readmission": "re-admission"}
+
+#: what "converged" means: the last Gauss-Newton step of the final stage changed the cost by
+#: at most 1e-8 relative, or every unknown by at most 1e-5 of its prior sigma and every point
+#: by less than 0.1 mm
+CONVERGED = ("the last Gauss-Newton step changed the weighted sum of squares by at most 1e-8 "
+             "relative, or every unknown by at most 1e-5 of its prior sigma and every point "
+             "by less than 0.1 mm")
 
 
 def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
@@ -605,7 +620,7 @@ def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
             state.update(x=x, pts=pts, lin=lin, factors=factors,
                          factors_at_solution=undamped and small and not huber)
             if progress is not None:
-                progress(state["it"], cost)
+                progress(state["it"], cost, state["phase"])
             if huber:
                 u = np.hypot(lin[0], lin[1]) / p.meas_sigma / math.sqrt(2.0)
                 s0 = 1.4826 * np.median(u[active]) if active.any() else 1.0
@@ -622,8 +637,10 @@ def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
     converged = True
     used0 = used.copy()
     if opts.robust:
+        state["phase"] = PHASES["huber"]
         converged = gauss_newton(huber=True)
         state["weights"] = np.ones(n_meas)
+    state["phase"] = PHASES["gauss-newton"]
     converged = converged and gauss_newton(huber=False)
     rounds = 0
     while converged and opts.robust and rounds < 20:
@@ -646,6 +663,7 @@ def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
         cnt = np.bincount(p.meas_point[active], minlength=len(p.point_ids))
         used &= (cnt >= 2) | (p.control & (cnt >= 1))
         active &= used[p.meas_point]
+        state["phase"] = f"{PHASES['rejection']} {rounds} ({worst.size} rays out)"
         converged = gauss_newton(huber=False)
     # re-admission: a good ray of a point with a blunder can look worst while the blunder
     # still pulls the point; once the solution is clean it fits again and comes back
@@ -671,6 +689,7 @@ def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
         cnt = np.bincount(p.meas_point[active], minlength=len(p.point_ids))
         used[:] = used0 & ((cnt >= 2) | (p.control & (cnt >= 1)))
         active &= used[p.meas_point]
+        state["phase"] = f"{PHASES['readmission']} ({back.size} rays back)"
         converged = gauss_newton(huber=False)
     x, pts, lin = state["x"], state["pts"], state["lin"]
     it_total, reason = state["it"], state["reason"]

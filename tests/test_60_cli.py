@@ -104,9 +104,11 @@ def test_project_round_trip_through_files_on_a_dem(tmp_path, capsys):
                        gcsv, "--out", back)
     assert code == 0, err
     src = {r["id"]: r for r in read_rows(img)}
+    # the files carry ground coordinates to 0.1 mm (1e-9 deg, 1e-4 m): 0.1 mm is 4e-4 of a
+    # 0.25 m range pixel, and slant range and height errors add up across the geometry
     for r in read_rows(back):
-        assert abs(float(r["line"]) - float(src[r["id"]]["line"])) < 1e-5
-        assert abs(float(r["column"]) - float(src[r["id"]]["column"])) < 1e-5
+        assert abs(float(r["line"]) - float(src[r["id"]]["line"])) < 2e-3
+        assert abs(float(r["column"]) - float(src[r["id"]]["column"])) < 2e-3
 
 
 def test_project_keeps_rows_without_solution(tmp_path, capsys):
@@ -257,7 +259,7 @@ def test_adjust_end_to_end_and_orientation_feeds_project(small_block, tmp_path, 
 @pytest.mark.parametrize("case, expect", [
     ("unknown-scene", "scene_id"),
     ("unknown-control", "--control"),
-    ("no-datum", "no datum"),
+    ("infinite-sigma", "--pos-sigma-m: expected a positive number, got 'inf'"),
 ])
 def test_adjust_bad_input(small_block, tmp_path, capsys, case, expect):
     b = small_block

@@ -45,16 +45,21 @@ class ImageMeasurements:
 
 
 def _rows(path):
+    """(header, data rows) of a CSV file; column names are compared in lower case."""
     try:
         text = Path(path).read_text()
     except OSError as exc:
         raise InputError(path, "(file)", "a readable CSV file", got=exc.strerror) from None
-    reader = csv.reader(io.StringIO(text))
+    except UnicodeDecodeError:
+        raise InputError(path, "(file)", "a text (UTF-8) CSV file", got="binary data") from None
+    reader = csv.reader(io.StringIO(text.lstrip("\ufeff")))
     try:
-        header = [h.strip() for h in next(reader)]
+        header = [h.strip().lower() for h in next(reader)]
     except StopIteration:
         raise InputError(path, "(header)", "a header row") from None
     rows = [r for r in reader if r and any(c.strip() for c in r)]
+    if not rows:
+        raise InputError(path, "(rows)", "at least one data row after the header")
     return header, rows
 
 
@@ -134,15 +139,27 @@ def read_measurements(path) -> ImageMeasurements:
                              np.array(sig))
 
 
-def _fmt(v) -> str:
-    return "" if v is None or not np.isfinite(v) else repr(float(v))
+def _fmt(v, decimals=None) -> str:
+    if v is None or not np.isfinite(v):
+        return ""
+    if decimals is None:
+        return repr(float(v))
+    text = f"{float(v):.{decimals}f}"
+    return "0" + text[2:] if text.startswith("-0") and float(text) == 0 else text
 
 
-def write_csv(path, header, rows) -> None:
-    """Write rows atomically; non-finite numbers become empty cells."""
+#: decimals that keep what a quantity means: 0.1 mm in metres and (1e-9 deg) in degrees of
+#: latitude, 1e-6 pixel
+DECIMALS = {"m": 4, "deg": 9, "px": 6}
+
+
+def write_csv(path, header, rows, decimals=None) -> None:
+    """Write rows atomically; non-finite numbers become empty cells. ``decimals`` maps column
+    names to the decimals to write (others at full precision)."""
+    dec = [None if decimals is None else decimals.get(h) for h in header]
     with atomic_path(path) as tmp:
         with open(tmp, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(header)
             for r in rows:
-                w.writerow([c if isinstance(c, str) else _fmt(c) for c in r])
+                w.writerow([c if isinstance(c, str) else _fmt(c, d) for c, d in zip(r, dec)])

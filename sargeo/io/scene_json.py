@@ -62,6 +62,8 @@ def load_json(path) -> dict:
         text = Path(path).read_text()
     except OSError as exc:
         raise InputError(path, "(file)", "a readable file", got=exc.strerror) from None
+    except UnicodeDecodeError:
+        raise InputError(path, "(file)", "a JSON text file (UTF-8)", got="binary data") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:

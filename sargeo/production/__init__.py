@@ -25,7 +25,7 @@ from ..errors import InputError
 from ..ortho import OrthoOptions, OrthoSummary, OutputGrid, Tile, flat_jacobian_sign
 from .execute import DaskExecutor, SerialExecutor, make_executor
 from .job import DemSource, OrthoJob, assemble_scene, compute_tile, scene_layout
-from .plan import SceneWindow, block_grid, scene_window
+from .plan import SceneWindow, scene_window
 
 log = logging.getLogger(__name__)
 
@@ -289,7 +289,6 @@ def single_scene_ortho(model, raster_path, dem, grid: OutputGrid, out_path,
     """One scene on ``grid``, in this process: the block production's tiles and COG
     assembly, tiles in a temporary folder beside the output."""
     import tempfile
-    from ..io.cog import write_cog_from_tiles
     out_path = Path(out_path)
     folder = out_path.parent if str(out_path.parent) else Path(".")
     folder.mkdir(parents=True, exist_ok=True)
