@@ -63,9 +63,17 @@ def add_arguments(p):
                    choices=["nearest", "bilinear", "cubic", "lanczos"])
     p.add_argument("--layers", default="",
                    help="extra bands, comma separated: lut (line, column), incidence (local "
-                        "incidence, deg), mask (layover 1 / shadow 2); source (mosaic: index "
-                        "of the scene each pixel comes from)")
+                           "incidence, deg), mask (layover 1 / shadow 2), area (A_gamma / A_beta, "
+                        "the terrain-flattening area ratio); source (mosaic: index of the scene "
+                        "each pixel comes from)")
     p.add_argument("--amplitude", action="store_true", help="complex input -> amplitude")
+    p.add_argument("--radiometry", default="dn",
+                   choices=["dn", "beta0", "sigma0", "gamma0", "gamma0-rtc"],
+                   help="pixel values: the input's digital numbers (default), calibrated "
+                        "beta0/sigma0/gamma0 (power, on the ellipsoid as the product defines "
+                        "them), or terrain-flattened gamma0 (README, 'Radiometry')")
+    p.add_argument("--db", action="store_true",
+                   help="write 10 log10 of the power (after all averaging in linear power)")
     p.add_argument("--multilook", action="store_true",
                    help="average source pixels in boxes of about one output pixel first")
     p.add_argument("--geoid-offset-m", type=finite_float, default=0.0,
@@ -212,7 +220,12 @@ def _run(args, paths, layers, mosaic_layers, remote) -> int:
             log.warning("%s: the DEM covers %.1f %% of the image; the rest is nodata",
                         m.scene.id, 100 * cov.fraction)
     options = OrthoOptions(args.resampling, layers, args.amplitude, args.multilook, args.exact,
-                           args.tile_size, args.compress)
+                           args.tile_size, args.compress, args.radiometry, args.db)
+    if args.radiometry != "dn":
+        for m in models:
+            if m.scene.calibration is None:
+                log.warning("%s has no calibration: %s computed from |DN|^2 as beta0 "
+                            "(uncalibrated)", m.scene.id, args.radiometry)
     grid = _grid(args, models, dem)
     npx = grid.width * grid.height
     log.info("output grid %d x %d at %.4g %s in %s", grid.width, grid.height, grid.resolution,
@@ -222,6 +235,7 @@ def _run(args, paths, layers, mosaic_layers, remote) -> int:
                          " pixels", got=f"{grid.width} x {grid.height} = {npx:.3g} pixels "
                          f"({_gb(npx, len(scenes))} GB of float32)")
     tags = _tags(args, models)
+    tags["SARGEO_RADIOMETRY"] = _radiometry_tag(args, models)
     if args.out is not None:
         return _single(args, models[0], rasters[0], dem, grid, options, tags)
     return _block(args, models, rasters, dem, grid, options, mosaic_layers, tags, remote)
@@ -292,6 +306,26 @@ def _tags(args, models):
             "SARGEO_HEIGHTS": ("ellipsoidal (WGS84)" if args.geoid_offset_m == 0 else
                                f"DEM + {args.geoid_offset_m} m geoid offset, ellipsoidal"),
             "SARGEO_RESAMPLING": args.resampling}
+
+
+def _radiometry_tag(args, models) -> str:
+    """What the pixel values are, for the output tags."""
+    from sargeo.radiometry import S1_VECTORS
+    q = args.radiometry
+    if q == "dn":
+        return ("digital numbers of the input" + (", dB of |DN|^2" if args.db else "")
+                + " (no radiometric calibration applied)")
+    cals = {m.scene.calibration.kind if m.scene.calibration is not None else "none"
+            for m in models}
+    how = {"vectors": f"Sentinel-1 calibration vectors ({S1_VECTORS.get(q, 'betaNought')}: "
+                      "|DN|^2 / A^2, A bilinear in line and pixel)",
+           "constant": "the scene's beta0_scale x |DN|^2",
+           "none": "|DN|^2 taken as beta0 (the product carries no calibration)"}
+    text = {"beta0": "beta0", "sigma0": "sigma0 on the ellipsoid",
+            "gamma0": "gamma0 on the ellipsoid",
+            "gamma0-rtc": "terrain-flattened gamma0 (beta0 A_beta / A_gamma, Small 2011)"}[q]
+    return (f"{text}, power{', dB' if args.db else ''}; from "
+            + "; ".join(how[c] for c in sorted(cals)))
 
 
 def _single(args, model, raster, dem, grid, options, tags) -> int:

@@ -34,7 +34,7 @@ RESAMPLING = {"nearest": 0, "bilinear": 1, "cubic": 2, "lanczos": 4}  # cv2.INTE
 COMPRESSION = {"deflate": dict(compress="deflate", zlevel=1),
                "zstd": dict(compress="zstd", zstd_level=1),
                "lzw": dict(compress="lzw"), "none": {}}
-LAYERS = ("lut", "incidence", "mask")
+LAYERS = ("lut", "incidence", "mask", "area")
 
 
 @dataclass(frozen=True)
@@ -214,7 +214,7 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
                                                float(dem.geoid_offset_m), *map(float, levels),
                                                im.lines, im.columns, tile.rows, tile.cols)
     # check against the exact solution
-    rng = rng or np.random.default_rng(tile.row0 * 7919 + tile.col0)
+    rng = rng or np.random.default_rng(abs(tile.row0 * 7919 + tile.col0))
     pr = np.concatenate([[0, 0, tile.rows - 1, tile.rows - 1], rng.integers(0, tile.rows, checks)])
     pc = np.concatenate([[0, tile.cols - 1, 0, tile.cols - 1], rng.integers(0, tile.cols, checks)])
     xs, ys = pixel_centres(grid.transform, tile.row0 + pr, tile.col0 + pc)
@@ -242,6 +242,34 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
         line, col, _ = geocode_tile(model, grid, tile, dem)
         return line, col, 0.0
     return line, col, err
+
+
+def ground_points(grid: OutputGrid, tile: Tile, dem: Dem, step: int = 16):
+    """ECEF (rows, cols, 3) of the DEM surface under every pixel centre of ``tile``, the mean
+    ellipsoid normal (3,) and the ellipsoid normals (rows, cols, 3): the ellipsoid point and normal bilinear from nodes every
+    ``step`` pixels (exact at the nodes, micrometres between them), plus the DEM height
+    along the normal (P = P0 + h n for geodetic coordinates)."""
+    from . import kernels
+    rows, cols = tile.rows, tile.cols
+    if min(rows, cols) < 2:
+        step = 1
+    nr, nc = kernels.node_indices(rows, step), kernels.node_indices(cols, step)
+    rr, cc = np.meshgrid(tile.row0 + nr, tile.col0 + nc, indexing="ij")
+    x, y = pixel_centres(grid.transform, rr.ravel(), cc.ravel())
+    lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
+    la, lo = np.radians(lat), np.radians(lon)
+    p0 = geodetic_to_ecef(la, lo, np.zeros_like(la))
+    n = np.stack([np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)], -1)
+    dx, dy = transform_xy(lon, lat, "EPSG:4326", dem.crs)
+    dcol, drow = dem.index_of(dx, dy)
+    vals = np.concatenate([p0.T, n.T, dcol[None], drow[None]]).reshape(8, nr.size, nc.size)
+    if nr.size < 2 or nc.size < 2:
+        out = vals
+    else:
+        out = kernels.bilinear_nodes(nr, nc, vals, rows, cols)
+    h = dem.sample_index(out[6], out[7])
+    ecef = np.moveaxis(out[0:3] + h[None] * out[3:6], 0, -1)
+    return ecef, n.mean(0), np.moveaxis(out[3:6], 0, -1)
 
 
 def layover_shadow_mask(model, grid, x, y, h, ecef, t, inside, dem: Dem, reach_m=2000.0):
@@ -326,9 +354,13 @@ def _align(a, b, f, n):
 
 
 def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
-               multilook=False, budget: int = 1 << 24):
+               multilook=False, budget: int = 1 << 24, power=None):
     """Resample ``bands`` of the open rasterio dataset ``src`` at (line, col) (pixel-centre
     based); returns (n_bands, rows, cols), NaN where line is NaN.
+
+    With ``power`` (a function of source rows and columns, pixel-centre based, giving the
+    (rows, cols) calibration factor F) the source pixels become F |DN|^2 before anything
+    else, so that averaging and interpolation happen in linear power.
 
     The source window a block needs is read at full resolution; a block whose window would
     exceed ``budget`` pixels is split in four (memory stays bounded, geolocation stays exact).
@@ -339,7 +371,7 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
     valid = np.isfinite(line)
     shape = line.shape
     complex_src = is_complex_dtype(src.dtypes[0])
-    out_dtype = np.complex64 if complex_src and not amplitude else np.float32
+    out_dtype = np.complex64 if complex_src and not amplitude and power is None else np.float32
     out = np.full((len(bands),) + shape, np.nan, dtype=out_dtype)
     if not valid.any():
         return out
@@ -362,12 +394,24 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
         for rs in (slice(0, h2), slice(h2, None)):
             for cs in (slice(0, w2), slice(w2, None)):
                 out[:, rs, cs] = remap_tile(src, bands, line[rs, cs], col[rs, cs], resampling,
-                                            amplitude, multilook, budget)
+                                            amplitude, multilook, budget, power)
         return out
     # whole multiples of the averaging factor, so every averaged pixel is an f x f box
     r0, r1, fr = _align(r0, r1, fr, src.height)
     c0, c1, fc = _align(c0, c1, fc, src.width)
-    data = _read_window(src, bands, r0, r1, c0, c1, fr, fc)
+    if power is None:
+        data = _read_window(src, bands, r0, r1, c0, c1, fr, fc)
+    else:
+        data = _read_window(src, bands, r0, r1, c0, c1, 1, 1)
+        data = (data.real.astype(np.float64) ** 2 + (data.imag.astype(np.float64) ** 2
+                                                    if np.iscomplexobj(data) else 0.0))
+        data *= power(np.arange(r0, r1), np.arange(c0, c1))[None]
+        if fr > 1 or fc > 1:
+            nb_, h_, w_ = data.shape
+            data = data[:, :h_ // fr * fr, :w_ // fc * fc].reshape(
+                nb_, h_ // fr, fr, w_ // fc, fc).mean(axis=(2, 4))
+        data = data.astype(np.float32)
+        complex_src = False
     sr = (r1 - r0) / data.shape[1]
     sc = (c1 - c0) / data.shape[2]
     map_x, map_y = ortho_kernels.remap_maps(np.ascontiguousarray(line, np.float64),
@@ -451,8 +495,14 @@ class OrthoOptions:
     exact: bool = False
     tile_size: int = 512
     compress: str = "deflate"
+    radiometry: str = "dn"
+    db: bool = False
 
     def __post_init__(self):
+        from .radiometry import QUANTITIES
+        if self.radiometry not in QUANTITIES:
+            raise InputError("--radiometry", "value", "one of " + ", ".join(QUANTITIES),
+                             got=self.radiometry)
         if self.resampling not in RESAMPLING:
             raise InputError("--resampling", "value", "one of " + ", ".join(RESAMPLING),
                              got=self.resampling)
@@ -510,13 +560,25 @@ class BandLayout:
 def band_layout(src, options: OrthoOptions) -> BandLayout:
     complex_src = is_complex_dtype(src.dtypes[0])
     dtype = "complex64" if complex_src and not options.amplitude else "float32"
-    desc = [src.descriptions[b] or f"band {b + 1}" for b in range(src.count)]
+    if options.radiometry != "dn":
+        dtype = "float32"
+        unit = " (dB)" if options.db else ""
+        desc = [f"{options.radiometry}{unit}" + (f" band {b + 1}" if src.count > 1 else "")
+                for b in range(src.count)]
+    else:
+        desc = [(src.descriptions[b] or f"band {b + 1}") + (" (dB of |DN|^2)" if options.db
+                                                              else "")
+                for b in range(src.count)]
+        if options.db:
+            dtype = "float32"
     if "lut" in options.layers:
         desc += ["line", "column"]
     if "incidence" in options.layers:
         desc += ["local_incidence_deg"]
     if "mask" in options.layers:
         desc += ["layover_shadow (0 visible, 1 layover, 2 shadow, 3 both)"]
+    if "area" in options.layers:
+        desc += ["area_ratio (A_gamma / A_beta: illuminated area over slant-plane pixel area)"]
     if dtype == "complex64" and len(desc) > src.count:
         raise InputError("--layers", "layers", "--amplitude with complex input (layers are real)")
     return BandLayout(tuple(desc), src.count, dtype)
@@ -560,6 +622,39 @@ def flat_jacobian_sign(model: SensorModel, grid: OutputGrid, height_m: float) ->
     return 1.0 if det >= 0 else -1.0
 
 
+def ellipsoid_incidence_cos(model, grid, tile, dem, line, col) -> np.ndarray:
+    """cos of the incidence angle on the ellipsoid at every pixel of ``tile``: between the
+    direction to the sensor (when the pixel is imaged) and the ellipsoid normal."""
+    from .radiometry import sensor_at
+    ecef, _, normal = ground_points(grid, tile, dem)
+    t, _, _ = model.image_times(line, col)
+    look = sensor_at(model, t) - ecef
+    look /= np.linalg.norm(look, axis=-1)[..., None]
+    return np.einsum("...i,...i->...", look, normal / np.linalg.norm(normal, axis=-1)[..., None])
+
+
+def area_ratio_on_tile(model, grid, tile, dem, line, col) -> np.ndarray:
+    """A_gamma / A_beta (:func:`sargeo.radiometry.illuminated_ratio`) of the radar pixels the
+    tile's pixels fall in, bilinear at every pixel (NaN where not imaged)."""
+    import cv2
+    from . import ortho_kernels
+    from .radiometry import illuminated_ratio, layover_margin_px
+    out = np.full(line.shape, np.nan)
+    if not np.isfinite(line).any():
+        return out
+    im = model.scene.image
+    lmin, lmax, cmin, cmax = ortho_kernels.finite_bounds(line, col)
+    win = (max(int(math.floor(lmin)) - 2, 0), min(int(math.ceil(lmax)) + 3, im.lines),
+           max(int(math.floor(cmin)) - 2, 0), min(int(math.ceil(cmax)) + 3, im.columns))
+    ratio = illuminated_ratio(model, grid, tile, dem, win, layover_margin_px(dem, grid, tile))
+    mx, my = ortho_kernels.remap_maps(np.ascontiguousarray(line, np.float64),
+                                      np.ascontiguousarray(col, np.float64), float(win[0]),
+                                      float(win[2]), 1.0, 1.0)
+    res = cv2.remap(ratio.astype(np.float32), mx, my, cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return np.where(np.isfinite(line), res, np.nan)
+
+
 @dataclass(frozen=True)
 class TileResult:
     """One rendered output tile: ``data`` (bands, rows, cols) as the layout says, the mosaic
@@ -590,8 +685,33 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
         line, col, inc = geocode_tile(model, grid, tile, dem,
                                       want_incidence="incidence" in options.layers)
     bands = list(range(1, layout.image_bands + 1))
+    q = options.radiometry
+    cal = model.scene.calibration
+    power = None
+    if q != "dn":
+        base = q if cal is not None and cal.defines(q) else "beta0"
+        if cal is None:
+            def power(r, c):
+                return np.ones((r.size, c.size))
+        else:
+            def power(r, c):
+                return cal.factor(base, r, c)
     img = remap_tile(src, bands, line, col, options.resampling, options.amplitude,
-                     options.multilook)
+                     options.multilook, power=power)
+    if q in ("sigma0", "gamma0") and not (cal is not None and cal.defines(q)):
+        cos_e = ellipsoid_incidence_cos(model, grid, tile, dem, line, col)
+        sin_e = np.sqrt(np.clip(1.0 - cos_e ** 2, 0.0, 1.0))
+        img = img * (sin_e if q == "sigma0" else sin_e / cos_e)[None]
+    area = None
+    if q == "gamma0-rtc" or "area" in options.layers:
+        area = area_ratio_on_tile(model, grid, tile, dem, line, col)
+        if q == "gamma0-rtc":
+            with np.errstate(divide="ignore", invalid="ignore"):
+                img = np.where(area[None] > 0, img / area[None], np.nan)
+    if options.db:
+        from .radiometry import to_db
+        img = to_db(img if q != "dn" else np.abs(img) ** 2)
+    img = img.astype(np.float32 if layout.dtype == "float32" else np.complex64, copy=False)
     extra = []
     if "lut" in options.layers:
         extra += [line.astype(np.float32), col.astype(np.float32)]
@@ -599,6 +719,8 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
         extra.append(inc.astype(np.float32))
     if "mask" in options.layers:
         extra.append(mask.astype(np.float32))
+    if "area" in options.layers:
+        extra.append(area.astype(np.float32))
     data = np.concatenate([img, np.stack(extra)]) if extra else img
     score = None
     if want_score:

@@ -82,6 +82,25 @@ def _cos_incidence(model: SensorModel, dem: Dem, line, column, p, ok, origin_ece
     return np.clip(np.einsum("ij,ij->i", look, normal), 0.02, 1.0)
 
 
+def area_ratio_of_pixels(model, p, ok, rows, cols, line0, col0) -> np.ndarray:
+    """A_gamma / A_beta of every radar pixel of a block whose ground points ``p`` (rows*cols,
+    3) are known: the surface patch a pixel covers, (dP/dline x dP/dcolumn), projected on the
+    direction to the sensor, over the pixel's slant-plane area (the radiometric model of
+    :mod:`sargeo.radiometry`; NaN where a neighbour is missing)."""
+    from .radiometry import beta_area, sensor_at
+    g = np.where(ok[:, None], p, np.nan).reshape(rows, cols, 3)
+    dl = np.gradient(g, axis=0) if rows > 1 else np.full_like(g, np.nan)
+    dc = np.gradient(g, axis=1) if cols > 1 else np.full_like(g, np.nan)
+    n = np.cross(dl, dc).reshape(-1, 3)
+    ll, cc = np.meshgrid(line0 + np.arange(rows, dtype=float), col0 + np.arange(cols, dtype=float),
+                         indexing="ij")
+    t, _, _ = model.image_times(ll.ravel(), cc.ravel())
+    look = sensor_at(model, t) - p
+    look /= np.linalg.norm(look, axis=1)[:, None]
+    a = np.abs(np.einsum("ij,ij->i", n, look))
+    return a / beta_area(model, ll[:, 0], cc[0]).ravel()
+
+
 def _ground_block(model, dem, origin, l0, rows, c0, cols, step, tol_px, rng):
     """Ground points (rows*cols, 3), converged mask and cos(incidence) of a pixel block, by
     node interpolation checked against the exact intersection (to ``tol_px`` pixels)."""
@@ -138,7 +157,12 @@ def render_amplitude(model: SensorModel, dem: Dem, origin_ecef, seed: int = 0,
     ``window`` = (line0, line1, column0, column1) of it (zero outside the window).
     ``origin_ecef`` fixes the local east/north frame of the reflectivity pattern (the same
     ground for every scene of a block: same origin and ``pattern_seed``); ``seed`` draws the
-    speckle (``looks``-look gamma intensity)."""
+    speckle (``looks``-look gamma intensity).
+
+    Radiometry: the reflectivity is terrain-flattened gamma0, and a pixel's intensity is
+    beta0 = gamma0 A_gamma / A_beta (:func:`area_ratio_of_pixels`) times speckle, so that the
+    image squared is calibrated beta0 (``beta0_scale`` 1) and gamma0-rtc gives the
+    reflectivity back."""
     im = model.scene.image
     origin = np.asarray(origin_ecef, float)
     rng = np.random.default_rng(seed)
@@ -155,7 +179,10 @@ def render_amplitude(model: SensorModel, dem: Dem, origin_ecef, seed: int = 0,
         p, ok, cosi = _ground_block(model, dem, origin, a, rows, c0, cols, step, tol_px,
                                     check_rng)
         enu = (np.where(ok[:, None], p, origin) - origin) @ r0.T
-        sigma0 = reflectivity(enu[:, 0], enu[:, 1], pattern_seed) * cosi ** 2
+        ratio = area_ratio_of_pixels(model, p, ok, rows, cols, a, c0)
+        fill = np.nanmedian(ratio) if np.isfinite(ratio).any() else 1.0
+        sigma0 = reflectivity(enu[:, 0], enu[:, 1], pattern_seed) * np.where(
+            np.isfinite(ratio), ratio, fill)
         speckle = rng.gamma(looks, 1.0 / looks, sigma0.size)
         v = np.sqrt(sigma0 * speckle)
         amp[a:a + rows, c0:c1] = np.where(ok & np.isfinite(v), v, 0.0).reshape(rows, cols)

@@ -380,6 +380,9 @@ class Scene:
     strip: Optional[str] = None
     raster: Optional[str] = None
     source: Optional[str] = field(default=None, compare=False)
+    #: radiometric calibration (:class:`sargeo.radiometry.Calibration`), None for digital
+    #: numbers
+    calibration: Optional[object] = field(default=None, compare=False)
 
     def __post_init__(self):
         if not isinstance(self.id, str) or not self.id:

@@ -322,14 +322,18 @@ def write_block(block: Block, out_dir, images=None) -> None:
             write_geotiff(out / "images" / f"{sc.id}.tif", img[None].astype(np.float32),
                           None, None, nodata=0.0, descriptions=["amplitude"])
             del img
-            sc = replace(sc, raster=f"../images/{sc.id}.tif", source=None)
-            tr = replace(tr, raster=f"../../images/{tr.id}.tif", source=None)
+            from .radiometry import Calibration
+            # rendered images are calibrated: amplitude^2 = beta0 (sargeo.render)
+            cal = Calibration("constant", beta0_scale=1.0)
+            sc = replace(sc, raster=f"../images/{sc.id}.tif", source=None, calibration=cal)
+            tr = replace(tr, raster=f"../../images/{tr.id}.tif", source=None, calibration=cal)
         write_scene(out / "scenes" / f"{sc.id}.json", sc)
         write_scene(out / "truth" / "scenes" / f"{tr.id}.json", tr)
     if images is not None:
         write_geotiff(out / "truth" / "reflectivity.tif",
                       reflectivity_map(block).astype(np.float32)[None], block.dem_transform,
-                      block.dem_crs, descriptions=["reflectivity (amplitude^2 scale)"])
+                      block.dem_crs, descriptions=["reflectivity: terrain-flattened gamma0 "
+                                                   "(linear) of the rendered images"])
     write_geotiff(out / "dem.tif", block.dem_heights.astype(np.float32), block.dem_transform,
                   block.dem_crs, tags={"VERTICAL": "ellipsoidal heights (WGS84), metres"},
                   descriptions=["height_m"])

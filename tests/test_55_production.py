@@ -176,7 +176,7 @@ def test_balance_recovers_a_known_gain(quad, tmp_path, capsys):
     others = [g for k, g in enumerate(gains) if k != 1]
     # east- and west-looking scenes see different radiometry; the doubled one stands out
     assert gains[1] - np.mean(others) == pytest.approx(-6.02, abs=0.6)
-    assert abs(sum(gains)) < 1e-6
+    assert abs(sum(gains)) < 1e-3   # the tag keeps 4 decimals
 
 
 def _tile_files(folder):

@@ -19,7 +19,7 @@ from .atomic import write_text
 FORMAT = "sargeo-scene/1"
 
 _TOP = {"format", "id", "strip", "sensor", "epoch", "radar", "image", "doppler", "trajectory",
-        "attitude", "raster"}
+        "attitude", "raster", "radiometry"}
 _REQUIRED_TOP = {"format", "id", "sensor", "epoch", "radar", "image", "doppler", "trajectory"}
 _RADAR = ({"wavelength_m", "look_side"}, {"wavelength_m", "look_side"})
 _IMAGE_REQ = {"lines", "columns", "first_line_time_s", "line_interval_s", "near_range_m",
@@ -104,12 +104,20 @@ def scene_from_dict(d: dict, source: str = "scene") -> Scene:
                                 np.radians(_floats(source, a, "yaw_deg")),
                                 np.radians(_floats(source, a, "roll_deg", default=[0.0] * n)))
         tr = d["trajectory"]
+        cal = None
+        if d.get("radiometry") is not None:
+            _check_keys(source, d["radiometry"], "radiometry", ("beta0_scale",),
+                        ("beta0_scale",))
+            from ..radiometry import Calibration
+            cal = Calibration("constant", beta0_scale=float(d["radiometry"]["beta0_scale"]),
+                              source=str(source))
         return Scene(
             id=d["id"], sensor=d["sensor"], epoch=_epoch(source, d["epoch"]),
             radar=Radar(**d["radar"]), image=ImageGrid(**im),
             doppler=Doppler(**d["doppler"]),
             trajectory=Trajectory(tr["times_s"], tr["positions_m"], tr["velocities_mps"]),
-            attitude=attitude, strip=d.get("strip"), raster=d.get("raster"), source=str(source))
+            attitude=attitude, strip=d.get("strip"), raster=d.get("raster"), source=str(source),
+            calibration=cal)
     except InputError as exc:
         if exc.source == "scene":
             raise InputError(source, exc.field, exc.expected, exc.got) from None
@@ -176,6 +184,9 @@ def scene_to_dict(scene: Scene) -> dict:
                          "roll_deg": np.degrees(a.roll_rad).tolist()}
     if scene.raster is not None:
         d["raster"] = scene.raster
+    cal = scene.calibration
+    if cal is not None and cal.kind == "constant":
+        d["radiometry"] = {"beta0_scale": cal.beta0_scale}
     return d
 
 

@@ -50,15 +50,15 @@ def is_annotation(path) -> bool:
 
 
 class _Doc:
-    def __init__(self, path):
+    def __init__(self, path, root_tag="product"):
         self.path = str(path)
         try:
             self.root = ET.parse(path).getroot()
         except (OSError, ET.ParseError) as exc:
-            raise InputError(path, "(file)", "a readable Sentinel-1 annotation XML",
+            raise InputError(path, "(file)", f"a readable Sentinel-1 <{root_tag}> XML",
                              got=str(exc)) from None
-        if self.root.tag != "product":
-            raise InputError(path, "(root)", "a <product> Sentinel-1 annotation",
+        if self.root.tag != root_tag:
+            raise InputError(path, "(root)", f"a <{root_tag}> Sentinel-1 annotation",
                              got=self.root.tag)
 
     def node(self, xpath, base=None):
@@ -118,8 +118,40 @@ def _grid(doc: _Doc, epoch) -> GeolocationGrid:
     return GeolocationGrid(a["az"], a["rt"], a["line"], a["pixel"], a["lat"], a["lon"], a["h"])
 
 
+def calibration_path(annotation) -> Path:
+    """The calibration annotation of a product annotation: ``calibration/calibration-<name>``
+    in the same folder (SAFE layout)."""
+    a = Path(annotation)
+    return a.parent / "calibration" / f"calibration-{a.name}"
+
+
+def read_calibration(path):
+    """ESA's calibration vectors (``calibrationVectorList/calibrationVector``: line, pixel,
+    sigmaNought, betaNought, gamma, dn) as a :class:`sargeo.radiometry.Calibration`."""
+    from ..radiometry import S1_VECTORS, Calibration
+    doc = _Doc(path, "calibration")
+    nodes = doc.root.findall("calibrationVectorList/calibrationVector")
+    if len(nodes) < 2:
+        raise InputError(path, "calibrationVectorList", "at least two calibration vectors",
+                         got=len(nodes))
+    lines = np.array([doc.float("line", n) for n in nodes])
+    pixels = [doc.floats("pixel", n) for n in nodes]
+    vectors = {q: [doc.floats(tag, n) for n in nodes] for q, tag in S1_VECTORS.items()}
+    for k, p in enumerate(pixels):
+        if p.size < 2 or np.any(np.diff(p) <= 0):
+            raise InputError(path, f"calibrationVector[{k}]/pixel", "increasing pixels")
+        for q, v in vectors.items():
+            if v[k].size != p.size or not np.all(np.isfinite(v[k])) or np.any(v[k] <= 0):
+                raise InputError(path, f"calibrationVector[{k}]/{S1_VECTORS[q]}",
+                                 f"{p.size} positive values, one per pixel")
+    if np.any(np.diff(lines) <= 0):
+        raise InputError(path, "calibrationVector/line", "increasing lines")
+    return Calibration("vectors", lines, pixels, vectors, source=str(path))
+
+
 def read_scene(path) -> Scene:
-    """Read a Sentinel-1 annotation XML as a zero-Doppler :class:`Scene`."""
+    """Read a Sentinel-1 annotation XML as a zero-Doppler :class:`Scene` (with its calibration
+    vectors when the SAFE has them)."""
     doc = _Doc(path)
     ii = "imageAnnotation/imageInformation/"
     epoch = doc.time(ii + "productFirstLineUtcTime")
@@ -187,10 +219,12 @@ def read_scene(path) -> Scene:
     mission = doc.text("adsHeader/missionId")
     scene_id = Path(path).stem
     try:
+        cal_file = calibration_path(path)
+        cal = read_calibration(cal_file) if cal_file.exists() else None
         return Scene(id=scene_id, sensor=f"{mission}-{swath}", epoch=str(epoch) + "Z",
                      radar=Radar(SPEED_OF_LIGHT / f0, "right"), image=image,
                      doppler=Doppler.zero(), trajectory=Trajectory(times, pos, vel),
-                     source=str(path))
+                     source=str(path), calibration=cal)
     except InputError as exc:
         raise InputError(path, exc.field, exc.expected, exc.got) from None
 

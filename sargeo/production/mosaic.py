@@ -108,7 +108,7 @@ def _signed_distance(region: np.ndarray) -> np.ndarray:
     return np.where(region, inside - 0.5, 0.5 - outside)
 
 
-def blend(vals, scores, feather_px: float, gains=None):
+def blend(vals, scores, feather_px: float):
     """Mosaic values (bands, R, C) and the winner positions (R, C) from the scenes' values and
     scores over one region."""
     win = winners(scores)
@@ -118,11 +118,10 @@ def blend(vals, scores, feather_px: float, gains=None):
     out = np.full((nb,) + shape, np.nan, dtype=np.float32)
     if n == 0:
         return out, win
-    g = [1.0] * n if gains is None else list(gains)
     if feather_px <= 0 or n == 1:
         for k in range(n):
             sel = win == k
-            out[:, sel] = vals[k][:, sel] * g[k] if g[k] != 1.0 else vals[k][:, sel]
+            out[:, sel] = vals[k][:, sel]
         return out, win
     acc = np.zeros((nb,) + shape)
     wsum = np.zeros(shape)
@@ -133,7 +132,7 @@ def blend(vals, scores, feather_px: float, gains=None):
         if not region.any() and not valid.any():
             continue
         w = np.clip(0.5 + _signed_distance(region) / feather_px, 0.0, 1.0) * valid
-        v = np.where(valid, vals[k] * g[k], 0.0)
+        v = np.where(valid, vals[k], 0.0)
         acc += w * v
         wsum += w
         contributors += w > 0
@@ -145,8 +144,32 @@ def blend(vals, scores, feather_px: float, gains=None):
     for k in range(n):
         sel = single & (win == k)
         if sel.any():
-            out[:, sel] = vals[k][:, sel] * g[k] if g[k] != 1.0 else vals[k][:, sel]
+            out[:, sel] = vals[k][:, sel]
     return out, win
+
+
+def value_kind(job) -> str:
+    """How pixel values relate to dB: 'db' (already dB), 'power' (calibrated power) or
+    'amplitude' (digital numbers, taken as amplitudes)."""
+    if job.options.db:
+        return "db"
+    return "power" if job.options.radiometry != "dn" else "amplitude"
+
+
+def to_db_values(v, kind):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if kind == "db":
+            return v
+        a = np.abs(v).astype(np.float64)
+        return np.where(a > 0, (20.0 if kind == "amplitude" else 10.0) * np.log10(a), np.nan)
+
+
+def apply_gain(v, gain_db, kind):
+    if gain_db == 0.0:
+        return v
+    if kind == "db":
+        return v + gain_db
+    return v * 10 ** (gain_db / (20.0 if kind == "amplitude" else 10.0))
 
 
 def mosaic_tile(job, tile: Tile, feather_px: float, gains, want_source: bool, out_path):
@@ -157,9 +180,11 @@ def mosaic_tile(job, tile: Tile, feather_px: float, gains, want_source: bool, ou
     halo = int(math.ceil(feather_px / 2)) + 1 if feather_px > 0 else 0
     idx, vals, scores, (r0, c0, r1, c1) = _gather(job, tile, halo)
     nb = job_layout(job, 0).image_bands
-    g = None if gains is None else [10 ** (gains[s] / 20.0) for s in idx]
+    kind = value_kind(job)
+    if gains is not None:
+        vals = [apply_gain(v, float(gains[s]), kind).astype(np.float32) for v, s in zip(vals, idx)]
     if idx:
-        out, win = blend(vals, scores, feather_px, g)
+        out, win = blend(vals, scores, feather_px)
     else:
         out = np.full((nb, r1 - r0, c1 - c0), np.nan, np.float32)
         win = np.full((r1 - r0, c1 - c0), -1)
@@ -178,15 +203,16 @@ def mosaic_tile(job, tile: Tile, feather_px: float, gains, want_source: bool, ou
 def overlap_stats(job, tile: Tile, step: int = 2):
     """Sums for the gain adjustment over one tile: for every pair of scenes with data and no
     layover at the same pixels (every ``step``-th pixel), the count and the sum of their dB
-    differences (20 log10 of band 1, taken as amplitude)."""
+    differences (dB of band 1: 20 log10 of digital numbers, taken as amplitudes; 10 log10 of
+    calibrated power; dB values as they are)."""
     idx, vals, scores, _ = _gather(job, tile, 0)
     out = []
     db = []
+    kind = value_kind(job)
     for v, s in zip(vals, scores):
-        a = np.abs(v[0][::step, ::step]).astype(np.float64)
-        ok = np.isfinite(a) & (a > 0) & np.isfinite(s[::step, ::step]) & (s[::step, ::step] > 0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            db.append(np.where(ok, 20 * np.log10(a), np.nan))
+        d = to_db_values(v[0][::step, ::step], kind)
+        ok = np.isfinite(d) & np.isfinite(s[::step, ::step]) & (s[::step, ::step] > 0)
+        db.append(np.where(ok, d, np.nan))
     for i in range(len(idx)):
         for j in range(i + 1, len(idx)):
             both = np.isfinite(db[i]) & np.isfinite(db[j])
