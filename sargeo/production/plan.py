@@ -50,7 +50,7 @@ class SceneWindow:
 def footprint_xy(model, dem, crs):
     """The image border on the DEM as (x, y) in ``crs``; empty arrays if it misses the
     ground."""
-    lon, lat = footprint(model, dem)
+    lon, lat = footprint(model, dem, samples=100)
     if lon.size == 0:
         return lon, lat
     return transform_xy(lon, lat, "EPSG:4326", crs)
@@ -94,32 +94,45 @@ def block_grid(models, dem, resolution: float, crs="auto", bounds=None) -> Outpu
     return snap_grid(out_crs, resolution, bounds)
 
 
+#: output pixels by which a footprint is grown before the tiles it touches are taken: the
+#: image border between two of the 100 border samples per side departs from their chord by
+#: the terrain's effect on the range, far less than this
+MARGIN_PX = 64
+
+
 def touched_tiles(x, y, grid: OutputGrid, tile_size: int) -> np.ndarray:
-    """Boolean (tile rows, tile cols) of the tiles of ``grid`` that the polygon (x, y) touches,
-    grown by one tile on every side (the polygon joins border samples by chords; the image
-    border bulges by far less than a tile between them)."""
+    """Boolean (tile rows, tile cols) of the tiles of ``grid`` that the polygon (x, y), grown
+    by :data:`MARGIN_PX` output pixels, touches (rasterised on cells of about an eighth of a
+    tile, outline included, so thin slivers count)."""
     import cv2
     ntr = -(-grid.height // tile_size)
     ntc = -(-grid.width // tile_size)
-    out = np.zeros((ntr, ntc), np.uint8)
     if x.size == 0:
-        return out.astype(bool)
+        return np.zeros((ntr, ntc), bool)
+    # cells that divide the tile: about an eighth of it
+    sub = next(d for d in range(max(1, tile_size // 8), 0, -1) if tile_size % d == 0)
+    nr, nc = -(-grid.height // sub), -(-grid.width // sub)
     inv = ~grid.transform
-    col = (inv.a * x + inv.b * y + inv.c) / tile_size
-    row = (inv.d * x + inv.e * y + inv.f) / tile_size
-    # a polygon entirely off the grid touches nothing (even after growing)
-    if col.max() < -1 or row.max() < -1 or col.min() > ntc + 1 or row.min() > ntr + 1:
-        return out.astype(bool)
+    col = (inv.a * x + inv.b * y + inv.c) / sub
+    row = (inv.d * x + inv.e * y + inv.f) / sub
+    grow = -(-MARGIN_PX // sub)
+    if (col.max() < -grow or row.max() < -grow or col.min() > nc + grow
+            or row.min() > nr + grow):
+        return np.zeros((ntr, ntc), bool)
+    cells = np.zeros((nr, nc), np.uint8)
     shift = 8
     pts = np.round(np.stack([col, row], -1) * (1 << shift)).astype(np.int64)
     pts = np.clip(pts, -(1 << 28), 1 << 28).astype(np.int32)
-    # fillPoly fills pixels whose centre is inside: shift by half a tile so that a tile is
-    # filled when the polygon covers its corner region; the outline catches thin slivers
+    # fillPoly fills cells whose centre is inside (cell k spans [k, k+1) here): shift by half
+    # a cell; the outline catches slivers thinner than a cell
     pts -= (1 << shift) // 2
-    cv2.fillPoly(out, [pts], 1, lineType=cv2.LINE_8, shift=shift)
-    cv2.polylines(out, [pts], True, 1, thickness=1, lineType=cv2.LINE_8, shift=shift)
-    out = cv2.dilate(out, np.ones((3, 3), np.uint8))
-    return out.astype(bool)
+    cv2.fillPoly(cells, [pts], 1, lineType=cv2.LINE_8, shift=shift)
+    cv2.polylines(cells, [pts], True, 1, thickness=1, lineType=cv2.LINE_8, shift=shift)
+    cells = cv2.dilate(cells, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
+    k = tile_size // sub
+    padded = np.zeros((ntr * k, ntc * k), np.uint8)
+    padded[:nr, :nc] = cells[:ntr * k, :ntc * k]
+    return padded.reshape(ntr, k, ntc, k).any(axis=(1, 3))
 
 
 def scene_window(index: int, model, dem, grid: OutputGrid, tile_size: int) -> SceneWindow:

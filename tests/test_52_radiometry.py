@@ -1,0 +1,219 @@
+"""Layer 5a: radiometry. Calibration vectors at their nodes are ESA's definition; on flat
+ground terrain-flattened gamma0 is gamma0; on an inclined plane the area factor is the
+analytic one; a scene rendered from a known gamma0 map comes back as that map."""
+
+import glob
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pytest
+import rasterio
+from rasterio.transform import from_origin
+
+from sargeo import models, ortho, synthetic
+from sargeo.geodesy import from_ecef, geodetic_to_ecef, transform_xy, utm_crs
+from sargeo.io.raster import read_dem
+from sargeo.production import single_scene_ortho
+from sargeo.projection import image_to_ground
+from sargeo.radiometry import Calibration
+
+from .conftest import FIXTURES
+
+LINES, COLS = 600, 800
+
+
+def calibration_file():
+    f = sorted(glob.glob(str(FIXTURES / "*.SAFE" / "annotation" / "calibration" / "*.xml")))
+    if not f:
+        pytest.skip("no Sentinel-1 calibration fixture")
+    return f[0]
+
+
+def test_sentinel1_calibration_at_every_vector_node_is_esa_definition():
+    import xml.etree.ElementTree as ET
+    from sargeo.io.sentinel1 import read_calibration
+    path = calibration_file()
+    cal = read_calibration(path)
+    root = ET.parse(path).getroot()
+    vecs = root.findall("calibrationVectorList/calibrationVector")
+    assert len(vecs) == cal.lines.size >= 2
+    dn = 173.0
+    worst = 0.0
+    for v in vecs:
+        line = float(v.find("line").text)
+        pix = np.array(v.find("pixel").text.split(), float)
+        for q, tag in (("beta0", "betaNought"), ("sigma0", "sigmaNought"), ("gamma0", "gamma")):
+            a = np.array(v.find(tag).text.split(), float)
+            got = cal.factor(q, [line], pix)[0] * dn ** 2
+            want = dn ** 2 / a ** 2
+            worst = max(worst, float(np.max(np.abs(got / want - 1))))
+    assert worst < 1e-4
+    # between nodes: bilinear in line and pixel
+    l0, l1 = cal.lines[3], cal.lines[4]
+    p = cal.pixels[3]
+    mid = cal.factor("beta0", [0.5 * (l0 + l1)], [0.5 * (p[10] + p[11])])[0, 0]
+    b3, b4 = cal.vectors["beta0"][3], cal.vectors["beta0"][4]
+    a = 0.25 * (b3[10] + b3[11] + b4[10] + b4[11])
+    assert mid == pytest.approx(1 / a ** 2, rel=1e-9)
+
+
+def test_the_sentinel1_reader_finds_the_calibration():
+    from sargeo.io.sentinel1 import read_scene
+    path = calibration_file()
+    ann = path.replace("/calibration/calibration-", "/")
+    sc = read_scene(ann)
+    assert sc.calibration is not None and sc.calibration.defines("sigma0")
+
+
+def plane_setup(tmp_path, slope_e=0.0, slope_n=0.0, doppler=0.0):
+    """A zero-Doppler airborne scene (east-flying, looking south) of a constant image over a
+    planar DEM h = 300 + slope_e * east + slope_n * north (UTM metres)."""
+    sc = synthetic.airborne_scene(lines=LINES, columns=COLS, doppler_hz=(doppler,),
+                                  near_range_m=3400.0)
+    sc = replace(sc, calibration=Calibration("constant", beta0_scale=1.0))
+    m = models.SensorModel(sc, "rd")
+    c = image_to_ground(m, [LINES / 2], [COLS / 2], height=300.0).ecef
+    lon, lat, _ = from_ecef(c)
+    crs = utm_crs(lon[0], lat[0])
+    x0, y0 = transform_xy(lon, lat, "EPSG:4326", crs)
+    n = 300
+    tr = from_origin(float(x0[0]) - 1500, float(y0[0]) + 1500, 10.0, 10.0)
+    cols, rows = np.meshgrid(np.arange(n), np.arange(n))
+    h = 300.0 + slope_e * (cols * 10.0 - 1500) - slope_n * (rows * 10.0 - 1500)
+    with rasterio.open(tmp_path / "dem.tif", "w", driver="GTiff", width=n, height=n, count=1,
+                       dtype="float64", crs=crs.to_wkt(), transform=tr) as ds:
+        ds.write(h[None])
+    with rasterio.open(tmp_path / "one.tif", "w", driver="GTiff", width=COLS, height=LINES,
+                       count=1, dtype="float32") as ds:
+        ds.write(np.ones((1, LINES, COLS), np.float32))
+    return m, read_dem(tmp_path / "dem.tif"), crs
+
+
+def run_ortho(m, dem, tmp_path, name, **kw):
+    grid = ortho.output_grid(m, dem, 0.5)
+    single_scene_ortho(m, tmp_path / "one.tif", dem, grid, tmp_path / f"{name}.tif",
+                       ortho.OrthoOptions(tile_size=256, **kw), {})
+    with rasterio.open(tmp_path / f"{name}.tif") as ds:
+        return ds.read(), ds.transform
+
+
+def inner(ok, px=2):
+    """Pixels more than ``px`` output pixels inside the data (the image border's facets are
+    cut by it)."""
+    k = 2 * px + 1
+    return cv2.erode(ok.astype(np.uint8), np.ones((k, k), np.uint8),
+                     borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+
+
+def test_on_flat_ground_terrain_flattened_gamma0_is_gamma0(tmp_path):
+    m, dem, _ = plane_setup(tmp_path)
+    g, _ = run_ortho(m, dem, tmp_path, "g", radiometry="gamma0")
+    rtc, _ = run_ortho(m, dem, tmp_path, "rtc", radiometry="gamma0-rtc")
+    b, _ = run_ortho(m, dem, tmp_path, "b", radiometry="beta0")
+    ok = inner(np.isfinite(g[0]) & np.isfinite(rtc[0]))
+    assert ok.sum() > 100000
+    d = 10 * np.log10(rtc[0][ok] / g[0][ok])
+    print(f"flat: gamma0-rtc - gamma0 max |{np.abs(d).max():.5f}| dB over {ok.sum()} px")
+    assert np.abs(d).max() < 0.01, np.abs(d).max()
+    assert np.allclose(b[0][ok], 1.0, atol=1e-5)          # DN 1, beta0_scale 1
+    # gamma0 = beta0 tan(theta_e): theta_e from 35 to 60 degrees across this scene
+    theta = np.degrees(np.arctan(g[0][ok]))
+    assert 30 < theta.min() < theta.max() < 65
+
+
+def analytic_ratio(m, tr, shape, crs, dem):
+    """|n . u| / |n . (V x u)| at every output pixel: the plane's ground area per radar pixel
+    (zero-Doppler straight flight: d line = V.dP / (|V| dt), d column = u.dP / dr) projected
+    on the look direction, over the slant-plane pixel area."""
+    r, c = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
+    xs, ys = rasterio.transform.xy(tr, r.ravel(), c.ravel(), offset="center")
+    xs, ys = np.asarray(xs), np.asarray(ys)
+
+    def ecef(x, y):
+        lon, lat = transform_xy(x, y, crs, "EPSG:4326")
+        return geodetic_to_ecef(np.radians(lat), np.radians(lon), dem.sample(x, y))
+    p = ecef(xs, ys)
+    n = np.cross(ecef(xs + 1.0, ys) - ecef(xs - 1.0, ys), ecef(xs, ys + 1.0) - ecef(xs, ys - 1.0))
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    t = m.azimuth_time(p)[0]
+    st = m.state(t)
+    u = st[:, 0:3] - p
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    v = st[:, 14:17] / np.linalg.norm(st[:, 14:17], axis=1)[:, None]
+    num = np.abs(np.einsum("ij,ij->i", n, u))
+    den = np.abs(np.einsum("ij,ij->i", n, np.cross(v, u)))
+    return (num / den).reshape(shape)
+
+
+@pytest.mark.parametrize("slope_e,slope_n", [(0.0, 0.25), (0.0, -0.2), (0.2, 0.1)],
+                         ids=["facing", "away", "oblique"])
+def test_on_an_inclined_plane_the_area_factor_is_the_analytic_one(tmp_path, slope_e, slope_n):
+    m, dem, crs = plane_setup(tmp_path, slope_e, slope_n)
+    data, tr = run_ortho(m, dem, tmp_path, "a", radiometry="gamma0-rtc", layers=("area",))
+    area = data[1]
+    want = analytic_ratio(m, tr, area.shape, crs, dem)
+    ok = inner(np.isfinite(area) & (area > 0))
+    assert ok.sum() > 50000
+    d = 10 * np.log10(area[ok] / want[ok])
+    print(f"plane {slope_e}/{slope_n}: area factor - analytic max |{np.abs(d).max():.5f}| dB")
+    assert np.abs(d).max() < 0.05, np.abs(d).max()
+    # and gamma0-rtc of a constant beta0 is its inverse
+    assert np.allclose(data[0][ok] * area[ok], 1.0, rtol=1e-4)
+
+
+def test_a_rendered_gamma0_map_comes_back(tmp_path):
+    """Render a scene from the reflectivity as gamma0 over hilly terrain (beta0 = gamma0 x
+    A_gamma / A_beta, 16-look speckle), orthorectify as gamma0-rtc: the ortho is the map to
+    0.1 dB (median of speckle-averaged blocks), away from layover and shadow."""
+    from sargeo.geodesy import enu_basis, geodetic
+    from sargeo.render import reflectivity, render_amplitude
+    sc = synthetic.airborne_scene(lines=700, columns=800, doppler_hz=(-322.0,),
+                                  near_range_m=3500.0)
+    sc = replace(sc, calibration=Calibration("constant", beta0_scale=1.0))
+    m = models.SensorModel(sc, "rcd")
+    c = image_to_ground(m, [350.0], [400.0], height=300.0).ecef
+    lon, lat, _ = from_ecef(c)
+    crs = utm_crs(lon[0], lat[0])
+    x0, y0 = transform_xy(lon, lat, "EPSG:4326", crs)
+    n = 500
+    tr = from_origin(float(x0[0]) - 2500, float(y0[0]) + 2500, 10.0, 10.0)
+    xx, yy = np.meshgrid(np.arange(n) * 10.0, np.arange(n) * 10.0)
+    h = 300 + 25 * np.sin(xx / 300.0) * np.cos(yy / 250.0)
+    with rasterio.open(tmp_path / "dem.tif", "w", driver="GTiff", width=n, height=n, count=1,
+                       dtype="float64", crs=crs.to_wkt(), transform=tr) as ds:
+        ds.write(h[None])
+    dem = read_dem(tmp_path / "dem.tif")
+    centre = image_to_ground(m, [350.0], [400.0], dem=dem).ecef[0]
+    amp = render_amplitude(m, dem, centre, seed=3, looks=16)
+    with rasterio.open(tmp_path / "one.tif", "w", driver="GTiff", width=800, height=700,
+                       count=1, dtype="float32") as ds:
+        ds.write(amp[None])
+    grid = ortho.output_grid(m, dem, 0.5)
+    single_scene_ortho(m, tmp_path / "one.tif", dem, grid, tmp_path / "r.tif",
+                       ortho.OrthoOptions(radiometry="gamma0-rtc", layers=("mask",),
+                                          tile_size=256), {})
+    with rasterio.open(tmp_path / "r.tif") as ds:
+        got, mask, t = ds.read(1), ds.read(2), ds.transform
+    r, cc = np.meshgrid(np.arange(got.shape[0]), np.arange(got.shape[1]), indexing="ij")
+    xs, ys = rasterio.transform.xy(t, r.ravel(), cc.ravel(), offset="center")
+    lo, la = transform_xy(np.asarray(xs), np.asarray(ys), crs, "EPSG:4326")
+    p = geodetic_to_ecef(np.radians(la), np.radians(lo), dem.sample_geodetic(lo, la))
+    g0 = geodetic(centre)[0]
+    enu = (p - centre) @ enu_basis(g0[0], g0[1]).T
+    truth = reflectivity(enu[:, 0], enu[:, 1], 0).reshape(got.shape)
+    ok = inner(np.isfinite(got) & (mask == 0), 4)
+    k = 8                                             # 8 x 8 output pixels: ~100 looks
+    rows, cols = got.shape[0] // k * k, got.shape[1] // k * k
+
+    def blocks(a):
+        return a[:rows, :cols].reshape(rows // k, k, cols // k, k)
+    full = blocks(ok).all(axis=(1, 3))
+    gm = blocks(np.where(ok, got, 0)).mean(axis=(1, 3))[full]
+    tm = blocks(np.where(ok, truth, 0)).mean(axis=(1, 3))[full]
+    d = 10 * np.log10(gm / tm)
+    assert full.sum() > 500
+    print(f"round trip: median {np.median(d):+.4f} dB, 5/95 % {np.percentile(d, 5):+.3f} / "
+          f"{np.percentile(d, 95):+.3f} dB over {full.sum()} blocks")
+    assert abs(np.median(d)) < 0.1, np.median(d)
+    assert np.percentile(np.abs(d), 90) < 1.5            # speckle of ~100 looks: 0.4 dB rms
