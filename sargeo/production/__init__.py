@@ -179,7 +179,8 @@ def produce_block(job: OrthoJob, out_dir, executor=None, mosaic_path=None,
 
     out_paths = {ids[k]: str(out_dir / f"{_safe_id(ids[k])}.tif") for k in range(len(ids))}
     report("tiles", done, total)
-    key = (lambda k, t: f"sargeo-tile-{job.key[:8]}-{k}-{t.row0}-{t.col0}")
+    prefix = f"sargeo-tile-{job.key[:8]}"
+    key = (lambda k, t: f"{prefix}-{k}-{t.row0}-{t.col0}")
     for r in executor.run(compute_tile, job, todo, key=key):
         k = r["scene"]
         manifest.tiles.add(_tile_name(ids[k], Tile(r["row0"], r["col0"], 0, 0)))

@@ -11,6 +11,7 @@ import logging
 import os
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Optional
 
@@ -69,9 +70,9 @@ class OrthoJob:
     def scenes(self) -> tuple:
         return tuple(m.scene for m in self.models)
 
-    @property
+    @cached_property
     def key(self) -> str:
-        """A digest of what determines the tiles' content (for --resume)."""
+        """A digest of what determines the tiles' content (for --resume); computed once."""
         h = hashlib.sha256()
         for sc, r in zip(self.scenes, self.rasters):
             st = os.stat(r)
