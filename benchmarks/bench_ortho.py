@@ -8,7 +8,9 @@
    uncompressed GeoTIFF write of the same size;
 3. peak resident memory of an ortho of memory-size x memory-size output pixels over the same
    image (most of that grid is outside the image: nodata), run in a child process so that the
-   measurement is its own.
+   measurement is its own;
+4. terrain-flattened gamma0 (--radiometry gamma0-rtc) against the plain ortho on the same
+   rtc-size x rtc-size grid, same run.
 """
 
 import argparse
@@ -81,6 +83,7 @@ def main():
     ap.add_argument("--size", type=int, default=10000)
     ap.add_argument("--memory-size", type=int, default=20000)
     ap.add_argument("--res", type=float, default=0.5)
+    ap.add_argument("--rtc-size", type=int, default=3000)
     ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
@@ -147,6 +150,26 @@ def main():
         g3, dt3 = run_ortho(folder, a.size, a.res, folder / "z.tif", compress="zstd")
         print(f"ortho {g3.width} x {g3.height} (zstd): {dt3:.1f} s = {npx / dt3 / 1e6:.2f} M "
               f"pixels/s; ratio to the floor {floor / (npx / dt3):.1f}x")
+        # 4. gamma0-rtc against the plain ortho, same grid
+        from dataclasses import replace as dc_replace
+        from sargeo.ortho import OrthoOptions
+        from sargeo.production import single_scene_ortho
+        from sargeo.radiometry import Calibration
+        sc = read_scene(folder / "scene.json")
+        m = SensorModel(dc_replace(sc, calibration=Calibration("constant")), "rcd")
+        full = output_grid(m, dem, a.res)
+        cx = full.transform.c + full.width * a.res / 2
+        cy = full.transform.f - full.height * a.res / 2
+        half = a.rtc_size * a.res / 2
+        g4 = output_grid(m, dem, a.res, full.crs, (cx - half, cy - half, cx + half, cy + half))
+        times = {}
+        for q in ("dn", "gamma0-rtc", "dn", "gamma0-rtc"):
+            t0 = time.perf_counter()
+            single_scene_ortho(m, folder / "img.tif", dem, g4, folder / f"{q}.tif",
+                               OrthoOptions(radiometry=q), {})
+            times[q] = time.perf_counter() - t0
+        print(f"gamma0-rtc {g4.width} x {g4.height}: {times['gamma0-rtc']:.1f} s vs plain "
+              f"{times['dn']:.1f} s ({times['gamma0-rtc'] / times['dn']:.2f}x)")
         # 3. memory in a child process
         r = subprocess.run([sys.executable, __file__, "--res", str(a.res), "--child", str(folder),
                             str(a.memory_size)], capture_output=True, text=True)

@@ -167,19 +167,35 @@ def _splat_triangle(l, c, weight, r0, c0, out):
             out[ii, kk] += weight * abs(0.5 * s) / area
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, parallel=True)
 def accumulate_area(line, col, ecef, sensor, up, r0, c0, out):
+    """:func:`accumulate_rows` over bands of rows in parallel, each band into its own copy of
+    ``out`` (facets of different bands may share radar pixels), summed at the end."""
+    R = line.shape[0]
+    nchunk = min(nb.get_num_threads(), max(1, (R - 1) // 16))
+    parts = np.zeros((nchunk,) + out.shape)
+    for k in nb.prange(nchunk):
+        a = (R - 1) * k // nchunk
+        b = (R - 1) * (k + 1) // nchunk
+        accumulate_rows(line, col, ecef, sensor, up, r0, c0, parts[k], a, b)
+    for k in range(nchunk):
+        out += parts[k]
+
+
+@nb.njit(cache=True, nogil=True)
+def accumulate_rows(line, col, ecef, sensor, up, r0, c0, out, row_a, row_b):
     """Illuminated area (m^2) of the facets of a grid of ground points, projected on the plane
     perpendicular to the look direction, added into radar pixels ``out`` (first row r0,
     first column c0). ``line``/``col`` (R, C) are the points' image positions (NaN: not
     imaged), ``ecef`` (R, C, 3) the points, ``sensor`` (R, C, 3) the sensor position when each
     is imaged, ``up`` (3,) a vector on the side facets face. Every cell of four neighbouring
-    points is two triangles; a triangle facing away from the sensor adds nothing."""
+    points (cell rows ``row_a`` to ``row_b`` - 1) is two triangles; a triangle facing away
+    from the sensor adds nothing."""
     R, C = line.shape
     ll = np.empty(3)
     cc = np.empty(3)
     tri = ((0, 0, 0, 1, 1, 1), (0, 0, 1, 1, 1, 0))
-    for i in range(R - 1):
+    for i in range(row_a, row_b):
         for j in range(C - 1):
             for t in range(2):
                 a = tri[t]

@@ -327,3 +327,49 @@ def test_layover_and_shadow_mask_around_a_ridge(tmp_path):
     assert np.all(rel[layover] > -25.0), "layover is on or in front of the ridge"
     far = ok & (np.abs(rel) > 250.0)
     assert far.any() and np.all(mask[far] == 0)
+
+
+def _cint32_vrt(path, ll, cc):
+    """A CInt32 raster (rasterio cannot write the type): raw interleaved int32 pairs behind a
+    VRT."""
+    raw = path.with_suffix(".raw")
+    np.stack([ll, cc], -1).astype("<i4").tofile(raw)
+    path.write_text(f"""<VRTDataset rasterXSize="{COLS}" rasterYSize="{LINES}">
+  <VRTRasterBand dataType="CInt32" band="1" subClass="VRTRawRasterBand">
+    <SourceFilename relativetoVRT="1">{raw.name}</SourceFilename>
+    <ImageOffset>0</ImageOffset><PixelOffset>8</PixelOffset><LineOffset>{8 * COLS}</LineOffset>
+    <ByteOrder>LSB</ByteOrder>
+  </VRTRasterBand>
+</VRTDataset>""")
+
+
+@pytest.mark.parametrize("dtype", ["complex_int16", "complex_int32", "complex64", "int16",
+                                   "uint16"])
+def test_integer_and_complex_integer_rasters_are_read(setup, tmp_path, dtype):
+    """Real SLC measurements are CInt16 (CInt32, CFloat32 elsewhere); detected products
+    UInt16 or Int16."""
+    d, sc, crs, dem_tr = setup
+    ll, cc = np.meshgrid(np.arange(LINES), np.arange(COLS), indexing="ij")
+    img = tmp_path / "img.tif"
+    data = (ll + 1j * cc) if dtype.startswith("complex") else ll
+    if dtype == "complex_int32":
+        img = tmp_path / "img.vrt"
+        _cint32_vrt(img, ll, cc)
+    else:
+        with rasterio.open(img, "w", driver="GTiff", width=COLS, height=LINES, count=1,
+                           dtype=dtype, transform=from_origin(0, 0, 1, 1)) as ds:
+            ds.write(data[None].astype(np.complex64 if dtype.startswith("complex") else dtype))
+    with rasterio.open(img) as ds:   # rasterio names GDAL's CInt32 complex64
+        assert ds.dtypes[0] == (dtype if dtype != "complex_int32" else "complex64")
+    model = models.SensorModel(sc, "rd")
+    dem = read_dem(d / "dem.tif")
+    grid = ortho.output_grid(model, dem, 2.0)
+    out = tmp_path / "o.tif"
+    ortho.orthorectify(model, img, dem, grid, out, "nearest")
+    got, line, col = expected(model, out, crs, dem_tr)
+    inside = (line >= 0) & (line <= LINES - 1) & (col >= 0) & (col <= COLS - 1)
+    assert inside.sum() > 1000
+    assert np.abs(np.real(got[0][inside]) - line[inside]).max() <= 0.5 + 1 / 32
+    if dtype.startswith("complex"):
+        assert np.iscomplexobj(got)
+        assert np.abs(np.imag(got[0][inside]) - col[inside]).max() <= 0.5 + 1 / 32
