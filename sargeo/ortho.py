@@ -638,7 +638,7 @@ def area_ratio_on_tile(model, grid, tile, dem, line, col) -> np.ndarray:
     tile's pixels fall in, bilinear at every pixel (NaN where not imaged)."""
     import cv2
     from . import ortho_kernels
-    from .radiometry import illuminated_ratio, layover_margin_px
+    from .radiometry import illuminated_ratio, layover_margins_px
     out = np.full(line.shape, np.nan)
     if not np.isfinite(line).any():
         return out
@@ -646,7 +646,8 @@ def area_ratio_on_tile(model, grid, tile, dem, line, col) -> np.ndarray:
     lmin, lmax, cmin, cmax = ortho_kernels.finite_bounds(line, col)
     win = (max(int(math.floor(lmin)) - 2, 0), min(int(math.ceil(lmax)) + 3, im.lines),
            max(int(math.floor(cmin)) - 2, 0), min(int(math.ceil(cmax)) + 3, im.columns))
-    ratio = illuminated_ratio(model, grid, tile, dem, win, layover_margin_px(dem, grid, tile))
+    ratio = illuminated_ratio(model, grid, tile, dem, win,
+                              layover_margins_px(model, dem, grid, tile))
     mx, my = ortho_kernels.remap_maps(np.ascontiguousarray(line, np.float64),
                                       np.ascontiguousarray(col, np.float64), float(win[0]),
                                       float(win[2]), 1.0, 1.0)

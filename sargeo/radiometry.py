@@ -267,14 +267,15 @@ def sensor_at(model, t) -> np.ndarray:
     return out
 
 
-def illuminated_ratio(model, grid, tile, dem, window, margin_px: int):
+def illuminated_ratio(model, grid, tile, dem, window, margins):
     """A_gamma / A_beta of the radar pixels ``window`` = (r0, r1, c0, c1): the area of every
-    DEM facet of the output grid within ``margin_px`` pixels around ``tile`` that the radar
-    sees, projected on the plane perpendicular to the look direction, summed per radar pixel
-    (:func:`accumulate_area`), over the pixel's slant-plane area."""
+    DEM facet of the output grid within ``margins`` (top, bottom, left, right pixels) around
+    ``tile`` that the radar sees, projected on the plane perpendicular to the look direction,
+    summed per radar pixel (:func:`accumulate_area`), over the pixel's slant-plane area."""
     from .ortho import Tile, geocode_tile_fast, ground_points
-    ext = Tile(tile.row0 - margin_px, tile.col0 - margin_px, tile.rows + 2 * margin_px,
-               tile.cols + 2 * margin_px)
+    top, bottom, left, right = margins
+    ext = Tile(tile.row0 - top, tile.col0 - left, tile.rows + top + bottom,
+               tile.cols + left + right)
     line, col, _ = geocode_tile_fast(model, grid, ext, dem)
     ecef, up, _ = ground_points(grid, ext, dem)
     t, _, _ = model.image_times(line, col)
@@ -286,24 +287,43 @@ def illuminated_ratio(model, grid, tile, dem, window, margin_px: int):
     return acc / beta_area(model, np.arange(r0, r1), np.arange(c0, c1))
 
 
-def layover_margin_px(dem, grid, tile) -> int:
-    """Output pixels around a tile whose facets can lay over into its radar pixels: the relief
-    of the DEM under the tile and 200 m around it, seen at 15 degrees of incidence or more."""
-    from .geodesy import transform_xy
+def layover_margins_px(model, dem, grid, tile):
+    """(top, bottom, left, right) output pixels around a tile whose facets can lay over into
+    its radar pixels. A facet shares its range with a point ``d = dh cot(theta)`` farther or
+    nearer in ground range (dh their height difference), in its azimuth: the relief of the
+    DEM under and around the tile times the cotangent of the smallest incidence at the
+    tile's corners, on both sides along the ground-range direction; 2 pixels across it."""
+    from .geodesy import enu_basis, geodetic, geodetic_to_ecef, transform_xy
     from .io.raster import pixel_centres
-    r = np.array([tile.row0, tile.row0, tile.row0 + tile.rows, tile.row0 + tile.rows])
-    c = np.array([tile.col0, tile.col0 + tile.cols, tile.col0, tile.col0 + tile.cols])
+    r = np.array([tile.row0, tile.row0, tile.row0 + tile.rows, tile.row0 + tile.rows], float)
+    c = np.array([tile.col0, tile.col0 + tile.cols, tile.col0, tile.col0 + tile.cols], float)
     x, y = pixel_centres(grid.transform, r, c)
     lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
     dx, dy = transform_xy(lon, lat, "EPSG:4326", dem.crs)
     dc, dr = dem.index_of(dx, dy)
-    pad = 200.0 / abs(dem.transform.a)
     rows, cols = dem.heights_m.shape
+    pad = 500.0 / abs(dem.transform.a)
     a0 = int(np.clip(np.floor(dr.min() - pad), 0, rows - 1))
     a1 = int(np.clip(np.ceil(dr.max() + pad) + 1, 1, rows))
     b0 = int(np.clip(np.floor(dc.min() - pad), 0, cols - 1))
     b1 = int(np.clip(np.ceil(dc.max() + pad) + 1, 1, cols))
     win = dem.heights_m[a0:a1, b0:b1]
-    relief = float(np.nanmax(win) - np.nanmin(win)) if np.isfinite(win).any() else 0.0
+    if not np.isfinite(win).any():
+        return 2, 2, 2, 2
+    hmin, hmax = float(np.nanmin(win)), float(np.nanmax(win))
+    p = geodetic_to_ecef(np.radians(lat), np.radians(lon), np.full(4, 0.5 * (hmin + hmax)))
+    t = model.azimuth_time(p)[0]
+    ok = np.isfinite(t)
+    if not ok.any():
+        return 2, 2, 2, 2
+    s = model.state(t[ok])[:, 0:3]
+    g = geodetic(p[ok])
+    enu = np.einsum("nij,nj->ni", enu_basis(g[:, 0], g[:, 1]), s - p[ok])
+    horiz = np.hypot(enu[:, 0], enu[:, 1])
+    cot = float(np.max(horiz / np.maximum(enu[:, 2], 1e-3)))
+    far = -np.mean(enu[:, 0:2] / horiz[:, None], axis=0)        # away from the sensor
     res_m = grid.resolution * (111e3 if grid.crs.is_geographic else 1.0)
-    return int(min(256, math.ceil(relief / math.tan(math.radians(15.0)) / res_m) + 2))
+    reach = int(min(512, math.ceil((hmax - hmin) * min(cot, 10.0) / res_m) + 2))
+    across = reach if abs(far[0]) > 0.05 else 2          # east-west component
+    along = reach if abs(far[1]) > 0.05 else 2           # north-south component
+    return along, along, across, across
