@@ -225,8 +225,18 @@ class SensorModel:
         """(line, column) of (N, 3) ECEF points (SPEC 5); for TOPS, in ``burst`` (index or
         array) or, by default, in the burst whose centre time is nearest."""
         t, r, status, iters = self.azimuth_time(ecef, **solver)
-        grid = self.scene.image
         ok = status == STATUS_OK
+        line, column, b = self.image_coordinates(t, r, ok, burst)
+        return ImageProjection(line, column, t, r, b, status, iters)
+
+    def image_coordinates(self, t, r, ok=None, burst=None):
+        """(line, column, burst) of azimuth times ``t`` and slant ranges ``r`` (SPEC 5: the
+        bistatic shift, the burst and the ground-range record, and dx0, dy0); ``ok`` marks
+        the entries to convert (the others are NaN)."""
+        grid = self.scene.image
+        t = np.asarray(t, dtype=float)
+        r = np.asarray(r, dtype=float)
+        ok = np.isfinite(t) & np.isfinite(r) if ok is None else ok
         t_line = t - grid.bistatic_shift_s(r) if grid.bistatic_reference_range_m else t
         if grid.bursts is None:
             line, b = grid.time_to_line(t_line)
@@ -242,7 +252,7 @@ class SensorModel:
             column = np.full(t.shape, np.nan)
             column[ok] = grid.range_to_column(r[ok], t[ok])
         column += self.correction.dy0_px
-        return ImageProjection(line, column, t, r, b, status, iters)
+        return line, column, b
 
     def image_times(self, line, column):
         """(azimuth time, line time, measured slant range) of image coordinates, with the

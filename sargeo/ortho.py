@@ -154,10 +154,25 @@ def geocode_tile(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
     return line, col, inc
 
 
-def node_step(resolution_m: float) -> int:
-    """Output pixels between geometry nodes: 16 for pixels of 0.5 m or finer (nodes at most
-    8 m apart; checked errors about 0.004 px on the benchmark scene), 8 otherwise."""
-    return 16 if resolution_m <= 0.5 else 8
+def node_step(model: SensorModel, grid: OutputGrid, dem: Optional[Dem] = None,
+              tolerance_px: float = 0.003) -> int:
+    """Output pixels between geometry nodes, from the geometry: bilinear interpolation of the
+    slant range across a cell of side d errs by about d^2 H^2 / (8 R^3) (H the sensor's
+    height above the ground, R the slant range), so nodes are at most
+    sqrt(8 R^3 tol dr / H^2) apart for an error of ``tolerance_px`` range pixels dr (8 m for
+    airborne X-band at 3 km, 0.25 m pixels; 240 m for Sentinel-1 IW), between 2 and 32
+    pixels."""
+    im = model.scene.image
+    h = float(np.nanmean(dem.heights_m)) if dem is not None else 0.0
+    t = 0.5 * (im.first_line_time_s + im.last_line_time_s)
+    s = model.state(np.array([t]))[0, 0:3]
+    from .geodesy import geodetic
+    height = max(float(geodetic(s[None])[0, 2]) - h, 1.0)
+    r = float(im.column_to_range(np.array([im.columns / 2.0]), np.array([t]))[0])
+    dr = im.range_pixel_m if im.ground_range is None else 0.5 * im.ground_pixel_m
+    d = math.sqrt(8.0 * r ** 3 * tolerance_px * dr) / height
+    res_m = grid.resolution * (111e3 if grid.crs.is_geographic else 1.0)
+    return int(np.clip(math.floor(d / res_m), 2, 32))
 
 
 def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
@@ -171,8 +186,7 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
     computed exactly (:func:`geocode_tile`) and the returned error is 0."""
     from . import kernels
     if step is None:
-        step = node_step(grid.resolution if not grid.crs.is_geographic
-                         else grid.resolution * 111e3)
+        step = node_step(model, grid)    # height above the ellipsoid: conservative
     if min(tile.rows, tile.cols) < 2 * step:
         line, col, _ = geocode_tile(model, grid, tile, dem)
         return line, col, 0.0
@@ -203,20 +217,35 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
     hmax = float(np.nanmax(window)) + dem.geoid_offset_m
     levels = np.array([hmin - 1.0, 0.5 * (hmin + hmax), hmax + 1.0])
     la, lo = np.radians(lat), np.radians(lon)
+    im = model.scene.image
+    # products whose image coordinates switch between pieces (GRD conversion records, TOPS
+    # bursts) interpolate azimuth time and slant range, smooth across the switches, and
+    # convert every pixel with its own piece
+    piecewise = im.ground_range is not None or im.bursts is not None
     nodes = np.empty((8, nr.size, nc.size))
     nodes[0:2] = dc2
     for k, hk in enumerate(levels):
         p = model.ground_to_image(geodetic_to_ecef(la, lo, np.full(la.shape, hk)))
-        nodes[2 + k] = np.where(p.valid, p.line, np.nan).reshape(nr.size, nc.size)
-        nodes[5 + k] = np.where(p.valid, p.column, np.nan).reshape(nr.size, nc.size)
-    im = model.scene.image
+        a, b = (p.time_s, p.range_m) if piecewise else (p.line, p.column)
+        nodes[2 + k] = np.where(p.valid, a, np.nan).reshape(nr.size, nc.size)
+        nodes[5 + k] = np.where(p.valid, b, np.nan).reshape(nr.size, nc.size)
+    big = 1e300 if piecewise else None
     line, col = ortho_kernels.interpolated_lut(nr, nc, nodes, dem.heights_m,
                                                float(dem.geoid_offset_m), *map(float, levels),
-                                               im.lines, im.columns, tile.rows, tile.cols)
+                                               big or im.lines, big or im.columns, tile.rows,
+                                               tile.cols)
+    if piecewise:
+        line, col, _ = model.image_coordinates(line, col)
+        inside = im.contains(line, col)
+        line = np.where(inside, line, np.nan)
+        col = np.where(inside, col, np.nan)
     # check against the exact solution
     rng = rng or np.random.default_rng(abs(tile.row0 * 7919 + tile.col0))
-    pr = np.concatenate([[0, 0, tile.rows - 1, tile.rows - 1], rng.integers(0, tile.rows, checks)])
-    pc = np.concatenate([[0, tile.cols - 1, 0, tile.cols - 1], rng.integers(0, tile.cols, checks)])
+    inside_idx = np.flatnonzero(np.isfinite(line))
+    pick = (rng.choice(inside_idx, checks) if inside_idx.size
+            else rng.integers(0, line.size, checks))
+    pr = np.concatenate([[0, 0, tile.rows - 1, tile.rows - 1], pick // tile.cols])
+    pc = np.concatenate([[0, tile.cols - 1, 0, tile.cols - 1], pick % tile.cols])
     xs, ys = pixel_centres(grid.transform, tile.row0 + pr, tile.col0 + pc)
     lon_s, lat_s = transform_xy(xs, ys, grid.crs, "EPSG:4326")
     h_s = dem.sample_geodetic(lon_s, lat_s)

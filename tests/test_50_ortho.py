@@ -106,8 +106,9 @@ def test_lut_layer_and_partial_dem(setup, tmp_path):
     data, line, col = expected(model, out, crs, dem_tr)
     assert data.shape[0] == 4
     ok = np.isfinite(data[2])
-    assert np.abs(data[2][ok] - line[ok]).max() < 1e-3
-    assert np.abs(data[3][ok] - col[ok]).max() < 1e-3
+    # the interpolated geometry is checked to 0.01 px per tile (nodes spaced for 0.003 px)
+    assert np.abs(data[2][ok] - line[ok]).max() < 0.01
+    assert np.abs(data[3][ok] - col[ok]).max() < 0.01
     # nearest neighbour: an integer ramp value of a pixel within half a pixel (OpenCV rounds
     # map positions to 1/32 px)
     assert np.all(data[0][ok] == np.round(data[0][ok]))
@@ -373,3 +374,57 @@ def test_integer_and_complex_integer_rasters_are_read(setup, tmp_path, dtype):
     if dtype.startswith("complex"):
         assert np.iscomplexobj(got)
         assert np.abs(np.imag(got[0][inside]) - col[inside]).max() <= 0.5 + 1 / 32
+
+
+@pytest.mark.parametrize("kind", ["grd", "iw-slc"])
+def test_interpolated_geometry_matches_exact_across_records_and_bursts(tmp_path, kind):
+    """Sentinel-1 IW GRD (ground-to-slant records switch along azimuth) and IW SLC (bursts):
+    the default interpolated (line, column) equals the exact solution within 0.01 px at every
+    cell of a grid over the whole scene on a hilly DEM; interpolating the lines and columns
+    themselves crosses the switches (errors of several columns)."""
+    import glob
+    from sargeo.io.sentinel1 import read_scene
+    from .conftest import FIXTURES
+    pat = {"grd": "*GRD*", "iw-slc": "*IW_SLC*"}[kind]
+    files = sorted(glob.glob(str(FIXTURES / pat / "annotation" / "*.xml")))
+    if not files:
+        pytest.skip("no Sentinel-1 fixture")
+    model = models.SensorModel(read_scene(files[0]), "rd")
+    lon, lat = ortho.footprint(model, None)
+    x0, x1 = lon.min() - 0.3, lon.max() + 0.3
+    y0, y1 = lat.min() - 0.3, lat.max() + 0.3
+    step = 0.005
+    nx, ny = int((x1 - x0) / step) + 1, int((y1 - y0) / step) + 1
+    xx, yy = np.meshgrid(np.arange(nx) * step, np.arange(ny) * step)
+    h = 1200 + 900 * np.sin(xx * 9.0) * np.cos(yy * 7.0) + 300 * np.sin(xx * 40 + yy * 31)
+    with rasterio.open(tmp_path / "dem.tif", "w", driver="GTiff", width=nx, height=ny, count=1,
+                       dtype="float32", crs="EPSG:4326",
+                       transform=from_origin(x0, y1, step, step)) as ds:
+        ds.write(h[None].astype(np.float32))
+    dem = read_dem(tmp_path / "dem.tif")
+    # fine enough for the interpolation to hold (coarser grids fall back to the exact
+    # solution tile by tile); a 24 km wide band across the whole azimuth extent
+    res = {"grd": 100.0, "iw-slc": 60.0}[kind]
+    full = ortho.output_grid(model, dem, res)
+    cx = full.transform.c + full.width * res / 2
+    grid = ortho.output_grid(model, dem, res, full.crs,
+                             (cx - 12000.0, full.transform.f - full.height * res, cx + 12000.0,
+                              full.transform.f))
+    worst, cells, interpolated, tiles = 0.0, 0, 0, 0
+    for tile in grid.tiles(128):
+        fl, fc, checked = ortho.geocode_tile_fast(model, grid, tile, dem)
+        tiles += 1
+        interpolated += checked > 0    # 0: the tile fell back to the exact solution
+        el, ec, _ = ortho.geocode_tile(model, grid, tile, dem)
+        both = np.isfinite(fl) & np.isfinite(el)
+        cells += int(both.sum())
+        if both.any():
+            worst = max(worst, float(np.abs(fl[both] - el[both]).max()),
+                        float(np.abs(fc[both] - ec[both]).max()))
+        # the two agree on what is inside, but for cells at the image border
+        assert np.mean(np.isfinite(fl) != np.isfinite(el)) < 0.02
+    print(f"{kind}: {cells} cells, {interpolated} of {tiles} tiles interpolated, largest "
+          f"difference interpolated - exact {worst:.5f} px")
+    assert cells > 50000
+    assert interpolated >= 0.5 * tiles, "the interpolation must be what is tested"
+    assert worst <= 0.01
