@@ -68,3 +68,32 @@ def test_bistatic_reference_matches_the_documented_values():
         for key, value in want.items():
             if key in f:
                 assert abs(tau - value) < 1e-7
+
+
+def test_the_measurement_image_of_the_safe_is_found(tmp_path):
+    """`sargeo ortho ANNOTATION.xml` needs no --raster: the reader points the scene at
+    SAFE/measurement/<annotation name>.tiff (here a CInt16 stand-in of the right size: a VRT
+    without sources, which GDAL reads as zeros)."""
+    import shutil
+    from pathlib import Path
+    import rasterio
+    from sargeo.io.sentinel1 import read_scene
+    from sargeo.ortho import open_source
+    files = s1_annotations()
+    if not files:
+        pytest.skip("no Sentinel-1 fixtures")
+    src = Path(files[0])
+    safe = tmp_path / src.parent.parent.name
+    (safe / "annotation").mkdir(parents=True)
+    shutil.copy(src, safe / "annotation" / src.name)
+    assert read_scene(safe / "annotation" / src.name).raster is None
+    sc = read_scene(safe / "annotation" / src.name)
+    (safe / "measurement").mkdir()
+    (safe / "measurement" / (src.stem + ".tiff")).write_text(
+        f'<VRTDataset rasterXSize="{sc.image.columns}" rasterYSize="{sc.image.lines}">'
+        '<VRTRasterBand dataType="CInt16" band="1"/></VRTDataset>')
+    sc = read_scene(safe / "annotation" / src.name)
+    assert sc.raster == f"../measurement/{src.stem}.tiff"
+    path = Path(sc.source).parent / sc.raster
+    with open_source(path, sc) as ds:
+        assert ds.dtypes[0] == "complex_int16"

@@ -125,6 +125,17 @@ def calibration_path(annotation) -> Path:
     return a.parent / "calibration" / f"calibration-{a.name}"
 
 
+def measurement_path(annotation):
+    """The measurement image of a product annotation in its SAFE (``measurement/<name>.tiff``
+    beside the ``annotation`` folder), or None when the SAFE has none."""
+    a = Path(annotation)
+    for suffix in (".tiff", ".tif"):
+        m = a.parent.parent / "measurement" / (a.stem + suffix)
+        if m.is_file():
+            return m
+    return None
+
+
 def read_calibration(path):
     """ESA's calibration vectors (``calibrationVectorList/calibrationVector``: line, pixel,
     sigmaNought, betaNought, gamma, dn) as a :class:`sargeo.radiometry.Calibration`."""
@@ -221,10 +232,12 @@ def read_scene(path) -> Scene:
     try:
         cal_file = calibration_path(path)
         cal = read_calibration(cal_file) if cal_file.exists() else None
+        meas = measurement_path(path)
         return Scene(id=scene_id, sensor=f"{mission}-{swath}", epoch=str(epoch) + "Z",
                      radar=Radar(SPEED_OF_LIGHT / f0, "right"), image=image,
                      doppler=Doppler.zero(), trajectory=Trajectory(times, pos, vel),
-                     source=str(path), calibration=cal)
+                     source=str(path), calibration=cal,
+                     raster=f"../measurement/{meas.name}" if meas is not None else None)
     except InputError as exc:
         raise InputError(path, exc.field, exc.expected, exc.got) from None
 
