@@ -89,7 +89,6 @@ def run(args) -> int:
 def _likely_cause(xyz, crs, model) -> str:
     """A hint for a file whose every point misses the image: swapped longitude/latitude, or
     points far from the scene."""
-    from sargeo.geodesy import from_ecef, to_ecef
     from sargeo.ortho import footprint
     lon, lat = footprint(model, None)
     if lon.size == 0 or not crs.is_geographic:

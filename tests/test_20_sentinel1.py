@@ -76,7 +76,6 @@ def test_the_measurement_image_of_the_safe_is_found(tmp_path):
     without sources, which GDAL reads as zeros)."""
     import shutil
     from pathlib import Path
-    import rasterio
     from sargeo.io.sentinel1 import read_scene
     from sargeo.ortho import open_source
     files = s1_annotations()

@@ -9,7 +9,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,8 +97,6 @@ def test_lon_lat_bounds_for_a_utm_grid_are_named(tmp_path, capsys):
                        "34.43", "113.03", "34.44")
     one_error(code, err, "--bounds-crs EPSG:4326")
     # the same box with its CRS given works
-    with rasterio.open(SAMPLE / "ortho" / "dem.tif") as ds:
-        pass
     code, _, err = run(capsys, *ORTHO, "--out", tmp_path / "ll.tif", "--resolution", "1",
                        "--bounds", "113.0", "34.4", "113.1", "34.5", "--bounds-crs",
                        "EPSG:4326")
@@ -307,7 +304,6 @@ def test_quicklook_has_alpha_and_the_dem_tag_identifies_the_file(tmp_path, capsy
     q = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
     assert q.ndim == 3 and q.shape[2] == 4
     with rasterio.open(out) as ds:
-        a = ds.read(1, out_shape=(q.shape[0], q.shape[1]))
         tag = ds.tags()["SARGEO_DEM"]
     assert (q[..., 3] == 0).any() and (q[..., 3] == 255).any()
     assert str((S / "dem.tif").resolve()) in tag and "sha256" in tag
