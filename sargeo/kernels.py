@@ -562,12 +562,11 @@ def node_indices(n: int, step: int) -> np.ndarray:
     return np.unique(np.concatenate([np.arange(0, n, step), [n - 1]])).astype(np.int64)
 
 
-@_sized(lambda node_r, node_c, vals, rows, cols: rows * cols)
-def bilinear_nodes(node_r, node_c, vals, rows, cols):
-    """Bilinear interpolation of node values ``vals`` (L, nr, nc), given at integer pixel rows
-    ``node_r`` and columns ``node_c`` (increasing), to every pixel of a rows x cols block."""
-    nl, nr, nc = vals.shape
-    out = np.empty((nl, rows, cols))
+@nb.njit(cache=True, nogil=True)
+def node_cells(node_c, cols):
+    """For every pixel 0..cols-1: the node interval it falls in (index of its left node) and
+    its fractional position in it (shared by the node interpolations)."""
+    nc = node_c.size
     cj = np.empty(cols, dtype=np.int64)
     cw = np.empty(cols)
     j = 0
@@ -576,6 +575,16 @@ def bilinear_nodes(node_r, node_c, vals, rows, cols):
             j += 1
         cj[k] = j
         cw[k] = (k - node_c[j]) / (node_c[j + 1] - node_c[j])
+    return cj, cw
+
+
+@_sized(lambda node_r, node_c, vals, rows, cols: rows * cols)
+def bilinear_nodes(node_r, node_c, vals, rows, cols):
+    """Bilinear interpolation of node values ``vals`` (L, nr, nc), given at integer pixel rows
+    ``node_r`` and columns ``node_c`` (increasing), to every pixel of a rows x cols block."""
+    nl, nr, nc = vals.shape
+    out = np.empty((nl, rows, cols))
+    cj, cw = node_cells(node_c, cols)
     for i in nb.prange(rows):
         q = 0
         while q < nr - 2 and node_r[q + 1] <= i:

@@ -10,7 +10,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .kernels import _sized
+from .kernels import _sized, node_cells
 
 
 @_sized(lambda node_r, node_c, nodes, *a: a[-2] * a[-1])
@@ -22,18 +22,11 @@ def interpolated_lut(node_r, node_c, nodes, dem, geoid_offset_m, h0, h1, h2, lin
     heights h0, h1, h2 (3 + 3 layers). Per pixel: bilinear in the nodes, the DEM height
     bilinear at the interpolated DEM index (as :func:`sargeo.kernels.bilinear_sample`), and
     the quadratic in height through the three levels."""
-    nr, nc = node_r.size, node_c.size
+    nr = node_r.size
     drows, dcols = dem.shape
     out_l = np.empty((rows, cols))
     out_c = np.empty((rows, cols))
-    cj = np.empty(cols, dtype=np.int64)
-    cw = np.empty(cols)
-    j = 0
-    for k in range(cols):
-        while j < nc - 2 and node_c[j + 1] <= k:
-            j += 1
-        cj[k] = j
-        cw[k] = (k - node_c[j]) / (node_c[j + 1] - node_c[j])
+    cj, cw = node_cells(node_c, cols)
     d01 = (h0 - h1) * (h0 - h2)
     d10 = (h1 - h0) * (h1 - h2)
     d20 = (h2 - h0) * (h2 - h1)

@@ -63,25 +63,6 @@ def reflectivity(east_m, north_m, seed: int = 0) -> np.ndarray:
     return np.where(road, 0.03, out)
 
 
-def _cos_incidence(model: SensorModel, dem: Dem, line, column, p, ok, origin_ecef):
-    """Cosine of the local incidence angle at ground points ``p`` imaged at (line, column)."""
-    gg = geodetic(np.where(ok[:, None], p, origin_ecef))
-    lat, lon = np.degrees(gg[:, 0]), np.degrees(gg[:, 1])
-    d = 5.0
-    dlat = d / 111320.0
-    dlon = d / (111320.0 * np.cos(np.radians(lat)))
-    hx = (dem.sample_geodetic(lon + dlon, lat) - dem.sample_geodetic(lon - dlon, lat)) / (2 * d)
-    hy = (dem.sample_geodetic(lon, lat + dlat) - dem.sample_geodetic(lon, lat - dlat)) / (2 * d)
-    normal = np.stack([-hx, -hy, np.ones_like(hx)], -1)
-    normal /= np.linalg.norm(normal, axis=1)[:, None]
-    t, _, _ = model.image_times(line, column)
-    s = model.state(t)[:, 0:3]
-    rr = enu_basis(gg[:, 0], gg[:, 1])
-    look = np.einsum("nij,nj->ni", rr, s - p)
-    look /= np.linalg.norm(look, axis=1)[:, None]
-    return np.clip(np.einsum("ij,ij->i", look, normal), 0.02, 1.0)
-
-
 def area_ratio_of_pixels(model, p, ok, rows, cols, line0, col0) -> np.ndarray:
     """A_gamma / A_beta of every radar pixel of a block whose ground points ``p`` (rows*cols,
     3) are known: the surface patch a pixel covers, (dP/dline x dP/dcolumn), projected on the
@@ -102,8 +83,8 @@ def area_ratio_of_pixels(model, p, ok, rows, cols, line0, col0) -> np.ndarray:
 
 
 def _ground_block(model, dem, origin, l0, rows, c0, cols, step, tol_px, rng):
-    """Ground points (rows*cols, 3), converged mask and cos(incidence) of a pixel block, by
-    node interpolation checked against the exact intersection (to ``tol_px`` pixels)."""
+    """Ground points (rows*cols, 3) and converged mask of a pixel block, by node
+    interpolation checked against the exact intersection (to ``tol_px`` pixels)."""
     from . import kernels
     ll, cc = np.meshgrid(l0 + np.arange(rows, dtype=float), c0 + np.arange(cols, dtype=float),
                          indexing="ij")
@@ -112,11 +93,9 @@ def _ground_block(model, dem, origin, l0, rows, c0, cols, step, tol_px, rng):
         nr, nc = kernels.node_indices(rows, step), kernels.node_indices(cols, step)
         nl, ncc = np.meshgrid(l0 + nr.astype(float), c0 + nc.astype(float), indexing="ij")
         g = image_to_ground(model, nl.ravel(), ncc.ravel(), dem=dem)
-        cosi = _cos_incidence(model, dem, nl.ravel(), ncc.ravel(), g.ecef, g.converged, origin)
-        vals = np.concatenate([(g.ecef - origin).T, cosi[None]]).reshape(4, nr.size, nc.size)
-        out = kernels.bilinear_nodes(nr, nc, vals, rows, cols).reshape(4, -1)
-        p = out[:3].T + origin
-        cosi = out[3]
+        vals = (g.ecef - origin).T.reshape(3, nr.size, nc.size)
+        out = kernels.bilinear_nodes(nr, nc, vals, rows, cols).reshape(3, -1)
+        p = out.T + origin
         ok = np.isfinite(p[:, 0])
         # check pixels (not on the last row or column: their neighbours give the local
         # ground size of a pixel, so that the error is judged in pixels)
@@ -143,11 +122,9 @@ def _ground_block(model, dem, origin, l0, rows, c0, cols, step, tol_px, rng):
             g = image_to_ground(model, ll[bad], cc[bad], dem=dem)
             p[bad] = g.ecef
             ok[bad] = g.converged
-            cosi[bad] = _cos_incidence(model, dem, ll[bad], cc[bad], g.ecef, g.converged,
-                                       origin)
-        return p, ok, cosi
+        return p, ok
     g = image_to_ground(model, ll, cc, dem=dem)
-    return g.ecef, g.converged, _cos_incidence(model, dem, ll, cc, g.ecef, g.converged, origin)
+    return g.ecef, g.converged
 
 
 def render_amplitude(model: SensorModel, dem: Dem, origin_ecef, seed: int = 0,
@@ -176,7 +153,7 @@ def render_amplitude(model: SensorModel, dem: Dem, origin_ecef, seed: int = 0,
     cols = c1 - c0
     for a in range(l0, l1, block_rows):
         rows = min(block_rows, l1 - a)
-        p, ok, cosi = _ground_block(model, dem, origin, a, rows, c0, cols, step, tol_px,
+        p, ok = _ground_block(model, dem, origin, a, rows, c0, cols, step, tol_px,
                                     check_rng)
         enu = (np.where(ok[:, None], p, origin) - origin) @ r0.T
         ratio = area_ratio_of_pixels(model, p, ok, rows, cols, a, c0)

@@ -140,24 +140,6 @@ def write_cog_from_tiles(out_path, width, height, crs_wkt, transform, dtype, des
         vrt.unlink(missing_ok=True)
 
 
-def cog_layout_errors(path) -> list:
-    """Problems with the COG layout of ``path`` as GDAL's layout check reports them (empty
-    when valid): tiled, overviews tiled, IFDs before the data, the layout flags present."""
-    import rasterio
-    errors = []
-    with rasterio.open(path) as ds:
-        if ds.driver != "GTiff":
-            return [f"driver {ds.driver}, not GTiff"]
-        if not ds.profile.get("tiled"):
-            errors.append("not tiled")
-        md = ds.tags(ns="IMAGE_STRUCTURE")
-        if md.get("LAYOUT") != "COG":
-            errors.append("no LAYOUT=COG in IMAGE_STRUCTURE")
-        if max(ds.width, ds.height) > 512 and not ds.overviews(1):
-            errors.append("no overviews")
-    return errors
-
-
 def estimated_bytes(width: int, height: int, bands: int, dtype: str) -> int:
     """Upper size of an uncompressed output (with a third more for overviews)."""
     per = 8 if dtype == "complex64" else 4

@@ -21,10 +21,6 @@ from ..ortho import OrthoOptions, OutputGrid, Tile, band_layout, open_source, re
 
 log = logging.getLogger(__name__)
 
-#: the internal last band of every scene tile file: the mosaic score (not in the outputs)
-SCORE_BAND = "mosaic_score"
-
-
 @dataclass(frozen=True)
 class DemSource:
     """How a worker gets the DEM: a path (read once per worker process) and the geoid offset;

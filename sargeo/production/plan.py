@@ -8,7 +8,6 @@ tiles, pixel for pixel.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -152,22 +151,3 @@ def scene_window(index: int, model, dem, grid: OutputGrid, tile_size: int) -> Sc
                        min(tile_size, grid.width - int(c) * tile_size))
                   for r, c in zip(tr, tc))
     return SceneWindow(index, sid, r0, c0, r1 - r0, c1 - c0, tiles)
-
-
-def grid_tiles(grid: OutputGrid, tile_size: int):
-    """Every tile of ``grid`` in row-major order."""
-    return list(grid.tiles(tile_size))
-
-
-def grid_bounds(grid: OutputGrid):
-    """(xmin, ymin, xmax, ymax) of a north-up grid's outer pixel edges."""
-    t = grid.transform
-    return (t.c, t.f + grid.height * t.e, t.c + grid.width * t.a, t.f)
-
-
-def pixels_of(windows) -> int:
-    return int(sum(t.rows * t.cols for w in windows for t in w.tiles))
-
-
-def tile_count(grid: OutputGrid, tile_size: int) -> int:
-    return math.ceil(grid.height / tile_size) * math.ceil(grid.width / tile_size)
