@@ -97,21 +97,20 @@ def add_crs_arg(p):
                         "ellipsoidal height)")
 
 
+#: POS and calibration prior flags (SPEC 6): flag, default, what it weights
+PRIOR_FLAGS = (("--pos-sigma-m", 10.0, "a0, b0, c0 (m)"),
+               ("--pos-drift-sigma-mps", 0.1, "a1, b1, c1 (m/s)"),
+               ("--att-sigma-deg", 0.5, "f0, g0 (deg)"),
+               ("--att-drift-sigma-degps", 0.01, "f1, g1 (deg/s)"),
+               ("--vel-sigma-mps", 0.5, "velocity offset of the rd model (m/s)"),
+               ("--cal-sigma-px", 50.0, "dx0, dy0 (px)"),
+               ("--sigma-px", 0.5, "image measurement sigma where the file gives none (px)"))
+
+
 def add_prior_args(p):
-    p.add_argument("--pos-sigma-m", type=positive_float, default=10.0,
-                   help="a0, b0, c0 (m; default 10)")
-    p.add_argument("--pos-drift-sigma-mps", type=positive_float, default=0.1,
-                   help="a1, b1, c1 (m/s; default 0.1)")
-    p.add_argument("--att-sigma-deg", type=positive_float, default=0.5,
-                   help="f0, g0 (deg; default 0.5)")
-    p.add_argument("--att-drift-sigma-degps", type=positive_float, default=0.01,
-                   help="f1, g1 (deg/s; default 0.01)")
-    p.add_argument("--vel-sigma-mps", type=positive_float, default=0.5,
-                   help="velocity offset of the rd model (m/s)")
-    p.add_argument("--cal-sigma-px", type=positive_float, default=50.0,
-                   help="dx0, dy0 (px; default 50)")
-    p.add_argument("--sigma-px", type=positive_float, default=0.5,
-                   help="image measurement sigma where the file gives none (px)")
+    for flag, default, what in PRIOR_FLAGS:
+        p.add_argument(flag, type=positive_float, default=default,
+                       help=f"{what}; default {default:g}")
 
 
 def priors_from(args):

@@ -162,14 +162,13 @@ def run(args) -> int:
         raise InputError("--mosaic", "output", "--out-dir DIR with it")
     if args.workers and args.scheduler:
         raise InputError("--scheduler", "--workers", "one of --workers and --scheduler")
-    if not 16 <= args.tile_size <= 8192:
-        raise InputError("--tile-size", "value", "an integer from 16 to 8192",
-                         got=args.tile_size)
-    if not (math.isfinite(args.max_pixels) and args.max_pixels > 0):
-        raise InputError("--max-pixels", "value", "a positive number", got=args.max_pixels)
     layers = [s.strip() for s in args.layers.split(",") if s.strip()]
     mosaic_layers = [s for s in layers if s == "source"]
     layers = tuple(s for s in layers if s != "source")
+    from sargeo.ortho import OrthoOptions
+    # validated now (tile size, layers, choices): before any work
+    options = OrthoOptions(args.resampling, layers, args.amplitude, args.multilook, args.exact,
+                           args.tile_size, args.compress, args.radiometry, args.db)
     if mosaic_layers and args.mosaic is None:
         raise InputError("--layers", "source", "--mosaic (source is a mosaic layer)")
     # outputs first: fail before any work
@@ -187,13 +186,13 @@ def run(args) -> int:
         from sargeo.production import DaskExecutor
         remote = DaskExecutor(scheduler=args.scheduler)
     try:
-        return _run(args, paths, layers, mosaic_layers, remote)
+        return _run(args, paths, options, mosaic_layers, remote)
     finally:
         if remote is not None:
             remote.close()
 
 
-def _run(args, paths, layers, mosaic_layers, remote) -> int:
+def _run(args, paths, options, mosaic_layers, remote) -> int:
     from sargeo.errors import InputError
     scenes = [load_scene(p) for p in paths]
     ids = [s.id for s in scenes]
@@ -207,7 +206,7 @@ def _run(args, paths, layers, mosaic_layers, remote) -> int:
     check_orientation_covers(orientation, scenes, args.orientation, args.allow_uncorrected)
     from sargeo.models import make_model
     models = [make_model(sc, args.model, orientation) for sc in scenes]
-    from sargeo.ortho import OrthoOptions, dem_coverage
+    from sargeo.ortho import dem_coverage
     for m, p in zip(models, paths):
         cov = dem_coverage(m, dem)
         if cov.fraction == 0:
@@ -219,8 +218,6 @@ def _run(args, paths, layers, mosaic_layers, remote) -> int:
         if cov.fraction < 0.999:
             log.warning("%s: the DEM covers %.1f %% of the image; the rest is nodata",
                         m.scene.id, 100 * cov.fraction)
-    options = OrthoOptions(args.resampling, layers, args.amplitude, args.multilook, args.exact,
-                           args.tile_size, args.compress, args.radiometry, args.db)
     if args.radiometry != "dn":
         for m in models:
             if m.scene.calibration is None:
@@ -265,8 +262,9 @@ def _grid(args, models, dem):
     from sargeo.ortho import footprint
     from sargeo.production.plan import block_crs, block_grid
     crs = block_crs(models, dem, args.crs)
-    lon, lat = np.concatenate([footprint(m, dem)[0] for m in models]), \
-        np.concatenate([footprint(m, dem)[1] for m in models])
+    feet = [footprint(m, dem) for m in models]
+    lon = np.concatenate([f[0] for f in feet])
+    lat = np.concatenate([f[1] for f in feet])
     default_m = max(max(m.scene.image.azimuth_pixel_m,
                         m.scene.image.ground_pixel_m or m.scene.image.range_pixel_m)
                     for m in models)

@@ -600,6 +600,23 @@ def bilinear_nodes(node_r, node_c, vals, rows, cols):
     return out
 
 
+@nb.njit(cache=True, nogil=True)
+def bilinear_at(img, x, y):
+    """Bilinear value of ``img`` at pixel-centre based (column x, row y); NaN outside the
+    grid of pixel centres (the last row/column included)."""
+    rows, cols = img.shape
+    if not (x >= 0.0 and y >= 0.0 and x <= cols - 1 and y <= rows - 1):
+        return math.nan
+    j = min(int(x), cols - 2) if cols > 1 else 0
+    k = min(int(y), rows - 2) if rows > 1 else 0
+    fx = x - j
+    fy = y - k
+    j1 = min(j + 1, cols - 1)
+    k1 = min(k + 1, rows - 1)
+    return ((1 - fy) * ((1 - fx) * img[k, j] + fx * img[k, j1])
+            + fy * ((1 - fx) * img[k1, j] + fx * img[k1, j1]))
+
+
 @_sized(lambda img, c, r: c.size)
 def bilinear_sample(img, c, r):
     """Bilinear samples of ``img`` at pixel-centre based (column, row) positions (any shape,
@@ -609,19 +626,7 @@ def bilinear_sample(img, c, r):
     rf = r.ravel()
     out = np.empty(cf.size)
     for i in nb.prange(cf.size):
-        x = cf[i]
-        y = rf[i]
-        if not (x >= 0.0 and y >= 0.0 and x <= cols - 1 and y <= rows - 1):
-            out[i] = math.nan
-            continue
-        j = min(int(x), cols - 2) if cols > 1 else 0
-        k = min(int(y), rows - 2) if rows > 1 else 0
-        fx = x - j
-        fy = y - k
-        j1 = min(j + 1, cols - 1)
-        k1 = min(k + 1, rows - 1)
-        out[i] = ((1 - fy) * ((1 - fx) * img[k, j] + fx * img[k, j1])
-                  + fy * ((1 - fx) * img[k1, j] + fx * img[k1, j1]))
+        out[i] = bilinear_at(img, cf[i], rf[i])
     return out.reshape(c.shape)
 
 

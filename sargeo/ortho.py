@@ -229,11 +229,11 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
         a, b = (p.time_s, p.range_m) if piecewise else (p.line, p.column)
         nodes[2 + k] = np.where(p.valid, a, np.nan).reshape(nr.size, nc.size)
         nodes[5 + k] = np.where(p.valid, b, np.nan).reshape(nr.size, nc.size)
-    big = 1e300 if piecewise else None
+    # the kernel's inside test applies to lines and columns, not to times and ranges
+    lim_l, lim_c = (1e300, 1e300) if piecewise else (im.lines, im.columns)
     line, col = ortho_kernels.interpolated_lut(nr, nc, nodes, dem.heights_m,
                                                float(dem.geoid_offset_m), *map(float, levels),
-                                               big or im.lines, big or im.columns, tile.rows,
-                                               tile.cols)
+                                               lim_l, lim_c, tile.rows, tile.cols)
     if piecewise:
         line, col, _ = model.image_coordinates(line, col)
         inside = im.contains(line, col)

@@ -10,7 +10,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .kernels import _sized, node_cells
+from .kernels import _sized, bilinear_at, node_cells
 
 
 @_sized(lambda node_r, node_c, nodes, *a: a[-2] * a[-1])
@@ -23,7 +23,6 @@ def interpolated_lut(node_r, node_c, nodes, dem, geoid_offset_m, h0, h1, h2, lin
     bilinear at the interpolated DEM index (as :func:`sargeo.kernels.bilinear_sample`), and
     the quadratic in height through the three levels."""
     nr = node_r.size
-    drows, dcols = dem.shape
     out_l = np.empty((rows, cols))
     out_c = np.empty((rows, cols))
     cj, cw = node_cells(node_c, cols)
@@ -43,20 +42,12 @@ def interpolated_lut(node_r, node_c, nodes, dem, geoid_offset_m, h0, h1, h2, lin
                 a = nodes[L, q, j] * (1.0 - w) + nodes[L, q, j + 1] * w
                 b = nodes[L, q + 1, j] * (1.0 - w) + nodes[L, q + 1, j + 1] * w
                 v[L] = a * (1.0 - rw) + b * rw
-            x = v[0]
-            y = v[1]
-            if not (x >= 0.0 and y >= 0.0 and x <= dcols - 1 and y <= drows - 1):
+            h = bilinear_at(dem, v[0], v[1])
+            if not h == h:
                 out_l[i, k] = math.nan
                 out_c[i, k] = math.nan
                 continue
-            jj = min(int(x), dcols - 2) if dcols > 1 else 0
-            kk = min(int(y), drows - 2) if drows > 1 else 0
-            fx = x - jj
-            fy = y - kk
-            j1 = min(jj + 1, dcols - 1)
-            k1 = min(kk + 1, drows - 1)
-            h = ((1 - fy) * ((1 - fx) * dem[kk, jj] + fx * dem[kk, j1])
-                 + fy * ((1 - fx) * dem[k1, jj] + fx * dem[k1, j1])) + geoid_offset_m
+            h += geoid_offset_m
             w0 = (h - h1) * (h - h2) / d01
             w1 = (h - h0) * (h - h2) / d10
             w2 = (h - h0) * (h - h1) / d20

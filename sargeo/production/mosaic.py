@@ -58,7 +58,11 @@ def job_dtype(job, scene_index: int) -> str:
 def scenes_at(job, tile: Tile, halo: int = 0):
     """Indices of the scenes with a tile file within ``halo`` pixels of ``tile``."""
     out = []
+    r0, r1 = tile.row0 - halo, tile.row0 + tile.rows + halo
+    c0, c1 = tile.col0 - halo, tile.col0 + tile.cols + halo
     for w in job.windows:
+        if w.row0 >= r1 or w.row0 + w.rows <= r0 or w.col0 >= c1 or w.col0 + w.cols <= c0:
+            continue
         if any(t.row0 < tile.row0 + tile.rows + halo and t.row0 + t.rows > tile.row0 - halo
                and t.col0 < tile.col0 + tile.cols + halo and t.col0 + t.cols > tile.col0 - halo
                for t in w.tiles):
