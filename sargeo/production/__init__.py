@@ -207,7 +207,7 @@ def produce_block(job: OrthoJob, out_dir, executor=None, mosaic_path=None,
     if mosaic_path is not None and not (resume and not todo and manifest.outputs.get("_mosaic")
                                         and Path(mosaic_path).exists()):
         gains, secs = _mosaic(job, executor, mosaic_path, feather_px, balance, mosaic_layers,
-                              mosaic_tags, report)
+                              mosaic_tags, report, resume)
         seconds.update(secs)
         manifest.outputs["_mosaic"] = str(mosaic_path)
     manifest.write(force=True)
@@ -221,8 +221,10 @@ def produce_block(job: OrthoJob, out_dir, executor=None, mosaic_path=None,
 
 
 def _mosaic(job, executor, mosaic_path, feather_px, balance, mosaic_layers, mosaic_tags,
-            report):
-    """Gains (with ``balance``), mosaic tiles, and the mosaic COG."""
+            report, resume=False):
+    """Gains (with ``balance``), mosaic tiles (on ``resume``, those whose file a killed run
+    finished are kept: scene tiles and gains are the same, so are they), and the mosaic
+    COG."""
     from . import mosaic as mz
     from ..io.cog import write_cog_from_tiles
     seconds = {}
@@ -242,7 +244,9 @@ def _mosaic(job, executor, mosaic_path, feather_px, balance, mosaic_layers, mosa
     want_source = "source" in mosaic_layers
     items = [(t, feather_px, None if gains is None else tuple(gains), want_source,
               str(mdir / f"r{t.row0:07d}_c{t.col0:07d}.tif")) for t in mtiles]
-    for n, _ in enumerate(executor.run(_mosaic_task, job, items), start=1):
+    todo = [it for it in items if not (resume and _finished(Path(it[4])))]
+    kept = len(items) - len(todo)
+    for n, _ in enumerate(executor.run(_mosaic_task, job, todo), start=kept + 1):
         report("mosaic", n, len(items))
     layout = scene_layout(job, 0)
     desc = list(layout.descriptions[:layout.image_bands])
