@@ -228,9 +228,10 @@ def _run(args, paths, options, mosaic_layers, remote) -> int:
     log.info("output grid %d x %d at %.4g %s in %s", grid.width, grid.height, grid.resolution,
              "deg" if grid.crs.is_geographic else "m", grid.crs.name)
     if npx > args.max_pixels:
-        raise InputError("--resolution", "output size", f"at most --max-pixels {args.max_pixels:.3g}"
-                         " pixels", got=f"{grid.width} x {grid.height} = {npx:.3g} pixels "
-                         f"({_gb(npx, len(scenes))} GB of float32)")
+        raise InputError("--resolution", "output size",
+                         f"at most --max-pixels {args.max_pixels:.3g} pixels",
+                         got=f"{grid.width} x {grid.height} = {npx:.3g} pixels "
+                             f"({_gb(npx, len(scenes))} GB of float32)")
     tags = _tags(args, models)
     tags["SARGEO_RADIOMETRY"] = _radiometry_tag(args, models)
     if args.out is not None:

@@ -275,9 +275,9 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
 
 def ground_points(grid: OutputGrid, tile: Tile, dem: Dem, step: int = 16):
     """ECEF (rows, cols, 3) of the DEM surface under every pixel centre of ``tile``, the mean
-    ellipsoid normal (3,) and the ellipsoid normals (rows, cols, 3): the ellipsoid point and normal bilinear from nodes every
-    ``step`` pixels (exact at the nodes, micrometres between them), plus the DEM height
-    along the normal (P = P0 + h n for geodetic coordinates)."""
+    ellipsoid normal (3,) and the ellipsoid normals (rows, cols, 3): the ellipsoid point and
+    normal bilinear from nodes every ``step`` pixels (exact at the nodes, micrometres between
+    them), plus the DEM height along the normal (P = P0 + h n for geodetic coordinates)."""
     from . import kernels
     rows, cols = tile.rows, tile.cols
     if min(rows, cols) < 2:
@@ -476,7 +476,8 @@ class OrthoSummary:
 @dataclass(frozen=True)
 class DemCoverage:
     """How much of an image reaches the DEM: ``fraction`` of a 33 x 33 grid of image pixels,
-    and the (lon_min, lat_min, lon_max, lat_max) of the footprint and of the DEM."""
+    and the (lon_min, lat_min, lon_max, lat_max) of the DEM and, when nothing reaches it, of
+    the footprint (NaN otherwise)."""
 
     fraction: float
     footprint: tuple
@@ -488,10 +489,13 @@ def dem_coverage(model: SensorModel, dem: Dem, samples: int = 33) -> DemCoverage
     ll, cc = np.meshgrid(np.linspace(0, im.lines - 1, samples),
                          np.linspace(0, im.columns - 1, samples), indexing="ij")
     g = image_to_ground(model, ll.ravel(), cc.ravel(), dem=dem)
-    lon, lat = footprint(model, dem)
-    foot = ((float(lon.min()), float(lat.min()), float(lon.max()), float(lat.max()))
-            if lon.size else (math.nan,) * 4)
-    return DemCoverage(float(np.mean(g.converged)), foot, dem.bounds_geodetic())
+    fraction = float(np.mean(g.converged))
+    foot = (math.nan,) * 4
+    if fraction == 0:   # the extents are for the message that nothing can be made
+        lon, lat = footprint(model, dem)
+        if lon.size:
+            foot = (float(lon.min()), float(lat.min()), float(lon.max()), float(lat.max()))
+    return DemCoverage(fraction, foot, dem.bounds_geodetic())
 
 
 def coverage(model: SensorModel, grid: OutputGrid, dem: Dem, samples: int = 64):

@@ -89,7 +89,8 @@ def cog_options(dtype: str, compress: str, width: int, height: int,
     if compress != "none" and dtype == "float32":
         opts["PREDICTOR"] = "FLOATING_POINT"
     # overviews halve until the image fits one block (GDAL's AUTO)
-    opts.update(BLOCKSIZE=str(block_size(width, height)), OVERVIEWS="AUTO", OVERVIEW_RESAMPLING="AVERAGE",
+    opts.update(BLOCKSIZE=str(block_size(width, height)), OVERVIEWS="AUTO",
+                OVERVIEW_RESAMPLING="AVERAGE",
                 NUM_THREADS=threads, BIGTIFF="IF_SAFER")
     return opts
 

@@ -51,8 +51,8 @@ def plan_block(models, rasters, dem, dem_source: DemSource, grid: OutputGrid,
         signs.append(flat_jacobian_sign(m, grid, h))
     if missing:
         raise InputError(", ".join(missing[:5]) + (" ..." if len(missing) > 5 else ""),
-                         "footprint", "a footprint that overlaps the output grid (check --bounds and "
-                         "--crs)")
+                         "footprint", "a footprint that overlaps the output grid (check --bounds "
+                         "and --crs)")
     return OrthoJob(tuple(models), tuple(str(r) for r in rasters), dem_source, grid,
                     tuple(windows), options, str(work_dir), tuple(signs), mosaic)
 
