@@ -9,16 +9,14 @@ from pathlib import Path
 log = logging.getLogger("sargeo.cli")
 
 
+#: how the command reads products (set from --no-propagation-corrections)
+SCENE_OPTIONS = {"propagation": True}
+
+
 def load_scene(path):
-    """A ``sargeo-scene/1`` JSON or a Sentinel-1 annotation XML."""
-    from sargeo.errors import InputError
-    from sargeo.io import scene_json, sentinel1
-    p = Path(path)
-    if not p.exists():
-        raise InputError(path, "(file)", "an existing scene file")
-    if sentinel1.is_annotation(p):
-        return sentinel1.read_scene(p)
-    return scene_json.read_scene(p)
+    """A scene file of any format sargeo reads (:func:`sargeo.io.read_scene`)."""
+    from sargeo.io import read_scene
+    return read_scene(path, **SCENE_OPTIONS)
 
 
 def scene_files(items):

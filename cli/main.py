@@ -66,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
         add_logging_args(p, argparse.SUPPRESS)
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                        help="show tracebacks")
+        if name != "simulate":
+            p.add_argument("--no-propagation-corrections", action="store_true",
+                           help="read products without their annotated signal-propagation "
+                           "corrections (TerraSAR-X GEOREF rangeDelay, azimuthShift)")
         p.set_defaults(_run=mod.run)
     return parser
 
@@ -121,6 +125,9 @@ def main(argv=None) -> int:
               f"{exc.strerror}", file=sys.stderr)
         return 2
     from sargeo.errors import SargeoError
+
+    from .common import SCENE_OPTIONS
+    SCENE_OPTIONS["propagation"] = not getattr(args, "no_propagation_corrections", False)
     try:
         return int(args._run(args) or 0)
     except SargeoError as exc:

@@ -19,7 +19,8 @@ from .common import add_crs_arg, add_prior_args, load_scene, log, priors_from
 
 def add_arguments(p):
     p.add_argument("scene", metavar="SCENE",
-                   help="scene metadata: sargeo-scene/1 JSON or Sentinel-1 annotation XML")
+                   help="scene metadata: sargeo-scene/1 JSON, Sentinel-1 annotation XML or "
+                   "TerraSAR-X product XML")
     p.add_argument("--points", required=True, help="ground points CSV (id,x,y,z)")
     p.add_argument("--measurements", required=True,
                    help="image measurements CSV (point_id,scene_id,line,column or id,line,column)")

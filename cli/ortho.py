@@ -6,8 +6,8 @@ mosaic.
                [--workers N | --scheduler ADDRESS] [--resume] [--feather-px F] [--balance]
                [--layers source] [options]
 
-SCENE is a sargeo-scene/1 JSON or a Sentinel-1 annotation XML, or a folder of them (its *.json
-and *.xml); the image is the scene's "raster" unless --raster. DEM heights are taken as
+SCENE is a sargeo-scene/1 JSON, a Sentinel-1 annotation XML or a TerraSAR-X product XML, or
+a folder of them (its *.json and *.xml); the image is the scene's "raster" unless --raster. DEM heights are taken as
 ellipsoidal (WGS84); give --geoid-offset-m (the geoid undulation) for a DEM of orthometric
 heights. Every output is a Cloud Optimized GeoTIFF: tiled, overviews inside, float32
 (complex64 for SLC input unless --amplitude) with NaN nodata outside the image footprint.
@@ -35,8 +35,8 @@ from .common import (Progress, add_model_args, check_free_space, check_orientati
 
 def add_arguments(p):
     p.add_argument("scenes", metavar="SCENE", nargs="+",
-                   help="scene metadata: sargeo-scene/1 JSON, Sentinel-1 annotation XML, or a "
-                        "folder of them")
+                   help="scene metadata: sargeo-scene/1 JSON, Sentinel-1 annotation XML, "
+                   "TerraSAR-X product XML, or a folder of them")
     p.add_argument("--dem", required=True, help="DEM GeoTIFF (any CRS; ellipsoidal heights "
                    "unless --geoid-offset-m)")
     out = p.add_mutually_exclusive_group(required=True)

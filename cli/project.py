@@ -17,7 +17,8 @@ from .common import (add_crs_arg, add_model_args, finite_float, load_orientation
 
 
 def add_arguments(p):
-    p.add_argument("scene", metavar="SCENE", help="sargeo-scene/1 JSON or Sentinel-1 annotation")
+    p.add_argument("scene", metavar="SCENE",
+                   help="sargeo-scene/1 JSON, Sentinel-1 annotation or TerraSAR-X product XML")
     p.add_argument("--to", required=True, choices=["image", "ground"])
     p.add_argument("--points", required=True, help="input CSV")
     p.add_argument("--out", required=True, help="output CSV")
@@ -48,9 +49,14 @@ def run(args) -> int:
         pts = read_ground_points(args.points)
         ecef = to_ecef(pts.xyz[:, 0], pts.xyz[:, 1], pts.xyz[:, 2], crs)
         proj = model.ground_to_image(ecef)
-        write_csv(args.out, ["id", "line", "column"],
-                  [(i, li, c) for i, li, c in zip(pts.ids, proj.line, proj.column)],
-                  IMAGE_DECIMALS)
+        # the azimuth time and range the product's annotation gives the point (SPEC 9.7): of
+        # its line and column, with a bistatic line shift undone and propagation effects added
+        t_zd, _, r_line = model.image_times(proj.line, proj.column)
+        t_axis = t_zd + scene.image.azimuth_shift_s
+        r_axis = r_line + scene.image.range_delay_m
+        write_csv(args.out, ["id", "line", "column", "azimuth_time", "slant_range_m"],
+                  list(zip(pts.ids, proj.line, proj.column, scene.utc(t_axis), r_axis)),
+                  {**IMAGE_DECIMALS, "slant_range_m": 4})
         for code in np.unique(proj.status[~proj.valid]):
             log.warning("%d of %d points have no image position: %s", np.sum(proj.status == code),
                         len(pts.ids), STATUS_TEXT[int(code)])

@@ -144,8 +144,16 @@ class ImageGrid:
     ground_range: Optional[tuple] = None
     ground_pixel_m: Optional[float] = None
     bursts: Optional[tuple] = None
+    #: signal-propagation corrections the product annotates (TerraSAR-X GEOREF): the image's
+    #: range axis reads ``range_delay_m`` more than the geometric range, its time axis
+    #: ``azimuth_shift_s`` more than the zero-Doppler time. The grid above is geometric; these
+    #: two only translate to the axes (``project`` output) and are recorded.
+    range_delay_m: float = 0.0
+    azimuth_shift_s: float = 0.0
 
     def __post_init__(self):
+        for name in ("range_delay_m", "azimuth_shift_s"):
+            object.__setattr__(self, name, _finite(getattr(self, name), f"image.{name}"))
         for name in ("lines", "columns"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
@@ -383,6 +391,20 @@ class Scene:
     #: radiometric calibration (:class:`sargeo.radiometry.Calibration`), None for digital
     #: numbers
     calibration: Optional[object] = field(default=None, compare=False)
+
+    def utc(self, times_s) -> list:
+        """ISO 8601 UTC strings (nanoseconds) of times in seconds after the epoch; '' for
+        NaN."""
+        epoch = np.datetime64(self.epoch.rstrip("Z"), "ns")
+        out = []
+        for t in np.atleast_1d(np.asarray(times_s, dtype=float)):
+            if not np.isfinite(t):
+                out.append("")
+                continue
+            whole = np.floor(t)
+            ns = int(whole) * 1_000_000_000 + int(round((t - whole) * 1e9))
+            out.append(np.datetime_as_string(epoch + np.timedelta64(ns, "ns"), unit="ns") + "Z")
+        return out
 
     def __post_init__(self):
         if not isinstance(self.id, str) or not self.id:

@@ -7,6 +7,8 @@ import shutil
 import numpy as np
 import pytest
 
+from sargeo.io import read_scene as load_scene
+from sargeo.scene import SPEED_OF_LIGHT
 from sargeo_cli.main import main
 
 from .conftest import ROOT, s1_annotations
@@ -139,10 +141,18 @@ def test_project_accepts_sentinel1_annotation(tmp_path, capsys):
     code, _, err = run(capsys, "project", f, "--to", "image", "--points", pts, "--model", "rd",
                        "--out", out)
     assert code == 0, err
+    scene = load_scene(f)
+    epoch = np.datetime64(scene.epoch.rstrip("Z"), "ns")
+    ati = scene.image.line_interval_s
     for r in read_rows(out):
         k = int(r["id"][1:])
         assert abs(float(r["line"]) - g.line[k]) < 0.01
         assert abs(float(r["column"]) - g.pixel[k]) < 0.01
+        # the zero-Doppler times and ranges: ESA's grid within 0.01 line / 0.01 px
+        t = (np.datetime64(r["azimuth_time"].rstrip("Z"), "ns") - epoch) / np.timedelta64(1, "s")
+        assert abs(t - g.azimuth_time_s[k]) < 0.01 * ati
+        assert abs(float(r["slant_range_m"]) - SPEED_OF_LIGHT * g.slant_range_time_s[k] / 2) \
+            < 0.01 * scene.image.range_pixel_m
 
 
 @pytest.mark.parametrize("case, expect", [

@@ -24,7 +24,8 @@ _REQUIRED_TOP = {"format", "id", "sensor", "epoch", "radar", "image", "doppler",
 _RADAR = ({"wavelength_m", "look_side"}, {"wavelength_m", "look_side"})
 _IMAGE_REQ = {"lines", "columns", "first_line_time_s", "line_interval_s", "near_range_m",
               "range_pixel_m", "azimuth_pixel_m"}
-_IMAGE = _IMAGE_REQ | {"bistatic_reference_range_m", "ground_range", "ground_pixel_m", "bursts"}
+_IMAGE = _IMAGE_REQ | {"bistatic_reference_range_m", "ground_range", "ground_pixel_m", "bursts",
+                       "range_delay_m", "azimuth_shift_s"}
 _DOPPLER = ({"reference_range_m", "coefficients_hz"}, {"reference_range_m", "coefficients_hz"})
 _TRAJ = ({"times_s", "positions_m", "velocities_mps"},) * 2
 _ATT = ({"times_s", "pitch_deg", "yaw_deg", "roll_deg"}, {"times_s", "pitch_deg", "yaw_deg"})
@@ -160,6 +161,9 @@ def scene_to_dict(scene: Scene) -> dict:
                                   "sr0_m": r.sr0_m, "grsr": r.grsr.tolist()}
                                  for r in im.ground_range]
         image["ground_pixel_m"] = im.ground_pixel_m
+    if im.range_delay_m or im.azimuth_shift_s:
+        image["range_delay_m"] = im.range_delay_m
+        image["azimuth_shift_s"] = im.azimuth_shift_s
     if im.bursts is not None:
         image["bursts"] = [{"first_line": b.first_line, "lines": b.lines,
                             "first_line_time_s": b.first_line_time_s} for b in im.bursts]

@@ -13,13 +13,13 @@ All ESA-specific conventions live here (see ``shared/fixtures/sentinel1/README.m
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+from .xmldoc import XmlDoc, has_root, seconds
 from ..scene import (SPEED_OF_LIGHT, Burst, Doppler, GroundRangeRecord, ImageGrid, Radar, Scene,
                      Trajectory)
 
@@ -38,58 +38,14 @@ class GeolocationGrid:
 
 
 def is_annotation(path) -> bool:
-    p = Path(path)
-    if p.suffix.lower() != ".xml":
-        return False
-    try:
-        with open(p, "rb") as fh:
-            head = fh.read(512)
-    except OSError:
-        return False
-    return b"<product" in head
+    return has_root(path, b"product")
 
 
-class _Doc:
-    def __init__(self, path, root_tag="product"):
-        self.path = str(path)
-        try:
-            self.root = ET.parse(path).getroot()
-        except (OSError, ET.ParseError) as exc:
-            raise InputError(path, "(file)", f"a readable Sentinel-1 <{root_tag}> XML",
-                             got=str(exc)) from None
-        if self.root.tag != root_tag:
-            raise InputError(path, "(root)", f"a <{root_tag}> Sentinel-1 annotation",
-                             got=self.root.tag)
-
-    def node(self, xpath, base=None):
-        n = (base if base is not None else self.root).find(xpath)
-        if n is None or n.text is None:
-            raise InputError(self.path, xpath, "this element")
-        return n
-
-    def text(self, xpath, base=None) -> str:
-        return self.node(xpath, base).text.strip()
-
-    def float(self, xpath, base=None) -> float:
-        t = self.text(xpath, base)
-        try:
-            return float(t)
-        except ValueError:
-            raise InputError(self.path, xpath, "a number", got=t) from None
-
-    def floats(self, xpath, base=None) -> np.ndarray:
-        return np.array([float(v) for v in self.text(xpath, base).split()])
-
-    def time(self, xpath, base=None) -> np.datetime64:
-        t = self.text(xpath, base)
-        try:
-            return np.datetime64(t, "ns")
-        except ValueError:
-            raise InputError(self.path, xpath, "an ISO 8601 UTC time", got=t) from None
+def _Doc(path, root_tag="product"):
+    return XmlDoc(path, root_tag, "Sentinel-1")
 
 
-def _seconds(t: np.datetime64, epoch: np.datetime64) -> float:
-    return float((t - epoch) / np.timedelta64(1, "ns")) * 1e-9
+_seconds = seconds
 
 
 def read_geolocation_grid(path, epoch=None) -> GeolocationGrid:

@@ -1,0 +1,69 @@
+"""A product's XML annotation with typed look-ups whose failures name the file and the element."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+
+
+def has_root(path, root_tag: bytes, suffix: str = ".xml") -> bool:
+    """Whether ``path`` is a ``suffix`` file whose first 512 bytes open ``<root_tag``."""
+    p = Path(path)
+    if p.suffix.lower() != suffix:
+        return False
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(512)
+    except OSError:
+        return False
+    return b"<" + root_tag in head
+
+
+class XmlDoc:
+    """An XML file whose root must be ``root_tag``; ``kind`` names the product in errors."""
+
+    def __init__(self, path, root_tag: str, kind: str):
+        self.path = str(path)
+        try:
+            self.root = ET.parse(path).getroot()
+        except (OSError, ET.ParseError) as exc:
+            raise InputError(path, "(file)", f"a readable {kind} <{root_tag}> XML",
+                             got=str(exc)) from None
+        if self.root.tag != root_tag:
+            raise InputError(path, "(root)", f"a <{root_tag}> {kind} annotation",
+                             got=self.root.tag)
+
+    def node(self, xpath, base=None):
+        n = (base if base is not None else self.root).find(xpath)
+        if n is None or n.text is None:
+            raise InputError(self.path, xpath, "this element")
+        return n
+
+    def text(self, xpath, base=None) -> str:
+        return self.node(xpath, base).text.strip()
+
+    def float(self, xpath, base=None) -> float:
+        t = self.text(xpath, base)
+        try:
+            return float(t)
+        except ValueError:
+            raise InputError(self.path, xpath, "a number", got=t) from None
+
+    def floats(self, xpath, base=None) -> np.ndarray:
+        return np.array([float(v) for v in self.text(xpath, base).split()])
+
+    def time(self, xpath, base=None) -> np.datetime64:
+        t = self.text(xpath, base)
+        try:
+            return np.datetime64(t.rstrip("Z"), "ns")
+        except ValueError:
+            raise InputError(self.path, xpath, "an ISO 8601 UTC time", got=t) from None
+
+
+def seconds(t: np.datetime64, epoch: np.datetime64) -> float:
+    """``t - epoch`` in seconds (nanosecond resolution)."""
+    return float((t - epoch) / np.timedelta64(1, "ns")) * 1e-9
