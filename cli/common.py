@@ -250,3 +250,53 @@ def _hms(s: float) -> str:
     s = int(round(s))
     return f"{s // 3600}h{s % 3600 // 60:02d}m{s % 60:02d}s" if s >= 3600 else \
         f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s"
+
+
+def add_dem_args(p, required: bool = True, group=None, what: str = "the scenes"):
+    """--dem (repeatable: files, VRTs, folders of tiles, quoted glob patterns), --geoid and
+    --geoid-offset-m."""
+    (group or p).add_argument(
+        "--dem", action="append", required=required, metavar="DEM",
+        help="DEM: a GeoTIFF or VRT in any CRS, or tiles (repeat --dem, or give a folder or a "
+             f"quoted glob pattern); only the window {what} need is read. Heights are "
+             "ellipsoidal unless --geoid")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--geoid", metavar="GEOID",
+                   help="the DEM heights are orthometric: 'egm96' (PROJ's EGM96 grid, else "
+                        "the copy of NGA's 15' grid inside sargeo) or a geoid grid file PROJ "
+                        "reads (GTX or GeoTIFF, e.g. EGM2008); applied per DEM pixel")
+    g.add_argument("--geoid-offset-m", type=finite_float, default=0.0,
+                   help="a constant added to the DEM heights to make them ellipsoidal "
+                        "(default 0)")
+
+
+def dem_spec(args, bounds=None):
+    """The :class:`sargeo.io.raster.DemSpec` of --dem/--geoid/--geoid-offset-m, reading the
+    geodetic window ``bounds``."""
+    import glob
+
+    from sargeo.errors import InputError
+    from sargeo.io.raster import DemSpec
+    paths = []
+    for item in args.dem:
+        p = Path(item)
+        if p.is_dir():
+            found = sorted(str(f) for f in p.iterdir()
+                           if f.suffix.lower() in (".tif", ".tiff", ".vrt"))
+            if not found:
+                raise InputError(item, "--dem", "a folder with DEM tiles (*.tif, *.vrt)")
+            paths += found
+        elif p.is_file():
+            paths.append(str(p))
+        elif glob.has_magic(item):
+            found = sorted(glob.glob(item))
+            if not found:
+                raise InputError(item, "--dem", "a pattern that matches DEM files")
+            paths += found
+        else:
+            raise InputError(item, "--dem", "an existing DEM file, folder or glob pattern")
+    geoid = None
+    if getattr(args, "geoid", None):
+        from sargeo.geoid import resolve
+        geoid = resolve(args.geoid)
+    return DemSpec(tuple(paths), geoid, float(args.geoid_offset_m), bounds)

@@ -20,16 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import (Progress, add_crs_arg, add_model_args, finite_float, finite_or_null,
+from .common import (Progress, add_crs_arg, add_dem_args, add_model_args,
+                     finite_or_null,
                      load_orientation, positive_float,
                      load_scene, log, scene_files)
 
 
 def add_arguments(p):
     p.add_argument("scenes", nargs="+", metavar="SCENE", help="scene files or folders")
-    p.add_argument("--dem", required=True, help="DEM GeoTIFF (ellipsoidal heights)")
-    p.add_argument("--geoid-offset-m", type=finite_float, default=0.0,
-                   help="added to the DEM heights to make them ellipsoidal")
+    add_dem_args(p, what="the scenes")
     p.add_argument("--out", required=True, help="measurements CSV for sargeo adjust")
     p.add_argument("--spacing", type=positive_float, default=150.0,
                    help="candidate grid spacing on the ground (m, default 150)")
@@ -89,17 +88,25 @@ def _views(files, args, dem):
         lon, lat = footprint(model, None, samples=6)
         h = dem.sample_geodetic(lon, lat)
         if not np.isfinite(h).any():
-            skipped.append(f"{f}: the DEM {args.dem} does not cover the scene's footprint")
+            skipped.append(f"{f}: the DEM {dem.source} does not cover the scene's footprint")
             img.close()
             continue
         views.append(View(model, img, scene.id))
     return views, skipped
 
 
+def _read_dem(args, files):
+    """The DEM over the window of every scene's footprint (POS geometry, 0.01 deg margin)."""
+    from sargeo.models import make_model
+    from sargeo.ortho import dem_window
+    from .common import dem_spec
+    models = [make_model(load_scene(f), args.model) for f in files]
+    return dem_spec(args, dem_window(models, margin_deg=0.01)).read()
+
+
 def run(args) -> int:
     from sargeo.errors import InputError
     from sargeo.io.points_csv import write_csv
-    from sargeo.io.raster import read_dem
     from sargeo.match import MatchOptions, match_scenes
     _positive("--spacing", args.spacing)
     for name in ("template_m", "pos_sigma_m", "range_sigma_m"):
@@ -113,7 +120,7 @@ def run(args) -> int:
     files = scene_files(args.scenes)
     if not files:
         raise InputError("SCENES", "(arguments)", "at least one scene file")
-    dem = read_dem(args.dem, args.geoid_offset_m)
+    dem = _read_dem(args, files)
     views, skipped = _views(files, args, dem)
     for s in skipped:
         log.warning("not matched: %s", s)

@@ -7,10 +7,11 @@ mosaic.
                [--layers source] [options]
 
 SCENE is a sargeo-scene/1 JSON, a Sentinel-1 annotation XML or a TerraSAR-X product XML, or
-a folder of them (its *.json and *.xml); the image is the scene's "raster" unless --raster. DEM heights are taken as
-ellipsoidal (WGS84); give --geoid-offset-m (the geoid undulation) for a DEM of orthometric
-heights. Every output is a Cloud Optimized GeoTIFF: tiled, overviews inside, float32
-(complex64 for SLC input unless --amplitude) with NaN nodata outside the image footprint.
+a folder of them (its *.json and *.xml); the image is the scene's "raster" unless --raster.
+DEM heights are taken as ellipsoidal (WGS84); give --geoid egm96 (or a geoid grid file) for a
+DEM of orthometric heights such as SRTM or Copernicus DEM. Every output is a Cloud Optimized
+GeoTIFF: tiled, overviews inside, float32 (complex64 for SLC input unless --amplitude) with
+NaN nodata outside the image footprint.
 
 Several scenes share one grid (one CRS, one resolution, pixel edges aligned): DIR/<scene
 id>.tif per scene, each on the window of whole tiles its footprint touches, and with --mosaic
@@ -26,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import (Progress, add_model_args, check_free_space, check_orientation_covers,
+from .common import (Progress, add_dem_args, add_model_args, dem_spec, check_free_space, check_orientation_covers,
                      check_output_file,
                      check_writable_folder, finite_float, load_orientation, load_scene, log,
                      non_negative_float, non_negative_int, positive_float, positive_int,
@@ -37,8 +38,7 @@ def add_arguments(p):
     p.add_argument("scenes", metavar="SCENE", nargs="+",
                    help="scene metadata: sargeo-scene/1 JSON, Sentinel-1 annotation XML, "
                    "TerraSAR-X product XML, or a folder of them")
-    p.add_argument("--dem", required=True, help="DEM GeoTIFF (any CRS; ellipsoidal heights "
-                   "unless --geoid-offset-m)")
+    add_dem_args(p, what="the scenes")
     out = p.add_mutually_exclusive_group(required=True)
     out.add_argument("--out", help="output COG (one SCENE)")
     out.add_argument("--out-dir", metavar="DIR",
@@ -76,8 +76,6 @@ def add_arguments(p):
                    help="write 10 log10 of the power (after all averaging in linear power)")
     p.add_argument("--multilook", action="store_true",
                    help="average source pixels in boxes of about one output pixel first")
-    p.add_argument("--geoid-offset-m", type=finite_float, default=0.0,
-                   help="added to DEM heights to make them ellipsoidal (default 0)")
     p.add_argument("--tile-size", type=positive_int, default=512,
                    help="output tile side in pixels: the unit of work and of memory per task "
                         "(default 512; 16-8192)")
@@ -200,17 +198,18 @@ def _run(args, paths, options, mosaic_layers, remote) -> int:
     if dup:
         raise InputError(", ".join(dup), "id", "unique scene ids in a block")
     rasters = [_raster_of(sc, p, args.raster) for sc, p in zip(scenes, paths)]
-    from sargeo.io.raster import read_dem
-    dem = read_dem(args.dem, geoid_offset_m=args.geoid_offset_m)
     orientation = load_orientation(args.orientation)
     check_orientation_covers(orientation, scenes, args.orientation, args.allow_uncorrected)
     from sargeo.models import make_model
     models = [make_model(sc, args.model, orientation) for sc in scenes]
-    from sargeo.ortho import dem_coverage
+    from sargeo.ortho import dem_coverage, dem_window
+    spec = dem_spec(args, dem_window(models))
+    args.dem_spec = spec
+    dem = spec.read()
     for m, p in zip(models, paths):
         cov = dem_coverage(m, dem)
         if cov.fraction == 0:
-            raise InputError(args.dem, "extent", f"a DEM that covers the footprint of {p} "
+            raise InputError(dem.source, "extent", f"a DEM that covers the footprint of {p} "
                              f"(lon {cov.footprint[0]:.4f}..{cov.footprint[2]:.4f}, lat "
                              f"{cov.footprint[1]:.4f}..{cov.footprint[3]:.4f})",
                              got=f"lon {cov.dem[0]:.4f}..{cov.dem[2]:.4f}, lat "
@@ -301,9 +300,8 @@ def _tags(args, models):
     return {"SARGEO_VERSION": sargeo.__version__, "SARGEO_MODEL": args.model,
             "SARGEO_ORIENTATION": (str(Path(args.orientation).resolve()) if args.orientation
                                    else "none (POS)"),
-            "SARGEO_DEM": file_identity(args.dem),
-            "SARGEO_HEIGHTS": ("ellipsoidal (WGS84)" if args.geoid_offset_m == 0 else
-                               f"DEM + {args.geoid_offset_m} m geoid offset, ellipsoidal"),
+            "SARGEO_DEM": "; ".join(file_identity(p) for p in args.dem_spec.paths),
+            "SARGEO_HEIGHTS": args.dem_spec.heights_tag(),
             "SARGEO_RESAMPLING": args.resampling}
 
 
@@ -355,8 +353,7 @@ def _block(args, models, rasters, dem, grid, options, mosaic_layers, tags, remot
     from sargeo.production import DemSource, make_executor, plan_block, produce_block
     out_dir = Path(args.out_dir)
     work = out_dir / ".sargeo"
-    job = plan_block(models, rasters, dem, DemSource(str(Path(args.dem).resolve()),
-                                                     args.geoid_offset_m), grid, options, work,
+    job = plan_block(models, rasters, dem, DemSource(args.dem_spec), grid, options, work,
                      mosaic=bool(args.mosaic))
     scene_px = sum(w.rows * w.cols for w in job.windows)
     nbands = 2 + len(options.layers) * 2

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import (add_crs_arg, add_model_args, finite_float, load_orientation, load_scene,
-                     log)
+from .common import (add_crs_arg, add_dem_args, add_model_args, dem_spec, finite_float,
+                     load_orientation, load_scene, log)
 
 
 def add_arguments(p):
@@ -24,9 +24,7 @@ def add_arguments(p):
     p.add_argument("--out", required=True, help="output CSV")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--height", type=finite_float, help="ellipsoidal height (m) for --to ground")
-    g.add_argument("--dem", help="DEM GeoTIFF (ellipsoidal heights) for --to ground")
-    p.add_argument("--geoid-offset-m", type=finite_float, default=0.0,
-                   help="added to DEM heights (for a DEM of orthometric heights)")
+    add_dem_args(p, required=False, group=g, what="the image")
     add_crs_arg(p)
     add_model_args(p)
 
@@ -74,8 +72,8 @@ def run(args) -> int:
         raise InputError(args.points, "scene_id", f"rows of scene '{scene.id}'")
     dem = None
     if args.dem:
-        from sargeo.io.raster import read_dem
-        dem = read_dem(args.dem, geoid_offset_m=args.geoid_offset_m)
+        from sargeo.ortho import dem_window
+        dem = dem_spec(args, dem_window([model])).read()
     from sargeo.projection import image_to_ground
     sol = image_to_ground(model, meas.line, meas.column, height=args.height, dem=dem)
     x, y, z = from_ecef(sol.ecef, crs)

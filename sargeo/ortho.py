@@ -85,6 +85,37 @@ def footprint(model: SensorModel, dem: Optional[Dem], samples: int = 40):
     return lon, lat
 
 
+def dem_window(models, low_m: float = -500.0, high_m: float = 9000.0,
+               margin_deg: float = 0.005, samples: int = 24) -> tuple:
+    """Geodetic (lon_min, lat_min, lon_max, lat_max) of the ground the scenes can image between
+    ``low_m`` and ``high_m`` ellipsoidal height (the top kept below the sensor): the window of a
+    DEM that an ortho, a match or a projection of these scenes reads."""
+    lons, lats = [], []
+    for m in models:
+        im = m.scene.image
+        t = np.linspace(0, 1, samples)
+        lines = np.concatenate([t * (im.lines - 1), np.full(samples, im.lines - 1.0),
+                                (1 - t) * (im.lines - 1), np.zeros(samples), [0.5 * im.lines]])
+        cols = np.concatenate([np.zeros(samples), t * (im.columns - 1),
+                               np.full(samples, im.columns - 1.0), (1 - t) * (im.columns - 1),
+                               [0.5 * im.columns]])
+        _, _, h_sensor = from_ecef(m.scene.trajectory.positions_m)
+        top = min(high_m, 0.8 * float(np.min(h_sensor)))
+        for h in (low_m, 0.0, top):
+            g = image_to_ground(m, lines, cols, height=h)
+            if g.converged.any():
+                lon, lat, _ = from_ecef(g.ecef[g.converged])
+                lons.append(lon)
+                lats.append(lat)
+    if not lons:
+        raise InputError(", ".join(m.scene.id for m in models), "footprint",
+                         "image corners that reach the ground")
+    lon = np.concatenate(lons)
+    lat = np.concatenate(lats)
+    return (float(lon.min()) - margin_deg, float(lat.min()) - margin_deg,
+            float(lon.max()) + margin_deg, float(lat.max()) + margin_deg)
+
+
 def snap_grid(crs, resolution: float, bounds) -> OutputGrid:
     """A north-up grid in ``crs`` whose pixel edges lie on multiples of ``resolution`` and
     which covers ``bounds`` (xmin, ymin, xmax, ymax). Bounds already on the lattice (within

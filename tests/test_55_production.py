@@ -220,7 +220,7 @@ def test_killed_run_resumes_to_the_same_result_without_recomputing(quad, block_r
 def test_a_lost_worker_costs_only_its_task(quad, block_run, tmp_path):
     """SIGKILL of a dask worker half-way: its task is retried, the result is the same."""
     import threading
-    from sargeo.io.raster import read_dem
+    from sargeo.io.raster import DemSpec, read_dem
     from sargeo.models import make_model
     from sargeo.ortho import OrthoOptions
     from sargeo.io.scene_json import read_scene
@@ -231,7 +231,7 @@ def test_a_lost_worker_costs_only_its_task(quad, block_run, tmp_path):
     rasters = [quad / "images" / f"{s}.tif" for s in ids]
     dem = read_dem(quad / "dem.tif")
     grid = block_grid(models, dem, max(m.scene.image.azimuth_pixel_m for m in models))
-    job = plan_block(models, rasters, dem, DemSource(str(quad / "dem.tif")), grid,
+    job = plan_block(models, rasters, dem, DemSource(DemSpec((str(quad / "dem.tif"),))), grid,
                      OrthoOptions(tile_size=TILE), tmp_path / ".sargeo")
     done = []
     with DaskExecutor(workers=2) as ex:

@@ -4,6 +4,7 @@ sargeo's pixel-centre convention (SPEC section 1)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 import pyproj
@@ -91,28 +92,159 @@ def pixel_centres(transform, rows, cols):
     return t.a * c + t.b * r + t.c, t.d * c + t.e * r + t.f
 
 
-def read_dem(path, geoid_offset_m: float = 0.0) -> Dem:
-    """Read band 1 of a GeoTIFF DEM (any CRS rasterio and pyproj understand)."""
+@dataclass(frozen=True)
+class DemSpec:
+    """How to read a DEM, as a small value (for workers and for --resume): the files, the
+    geoid grid file (None for ellipsoidal heights), the constant offset and the geodetic
+    window."""
+
+    paths: tuple
+    geoid: Optional[str] = None
+    geoid_offset_m: float = 0.0
+    bounds: Optional[tuple] = None
+
+    def read(self) -> "Dem":
+        return read_dem(self.paths, self.geoid_offset_m, self.geoid, self.bounds)
+
+    def identity(self) -> str:
+        """Absolute paths, sizes and modification times of the files, and the settings."""
+        import os
+        from pathlib import Path
+        parts = []
+        for p in self.paths + ((self.geoid,) if self.geoid else ()):
+            st = os.stat(p)
+            parts.append(f"{Path(p).resolve()}|{st.st_size}|{st.st_mtime_ns}")
+        return "|".join(parts) + f"|{self.geoid_offset_m}|{self.bounds}"
+
+    def heights_tag(self) -> str:
+        """What the heights are, for output tags."""
+        text = "ellipsoidal (WGS84)" if self.geoid is None else \
+            f"orthometric + geoid {self.geoid} = ellipsoidal (WGS84)"
+        if self.geoid_offset_m:
+            text = f"DEM + {self.geoid_offset_m} m geoid offset" + (
+                "" if self.geoid is None else f" + geoid {self.geoid}") + ", ellipsoidal"
+        return text
+
+
+def dem_paths(dem) -> tuple:
+    """The DEM argument as a tuple of file names (one file, a VRT, or several tiles)."""
+    if isinstance(dem, (str, bytes)) or hasattr(dem, "__fspath__"):
+        return (str(dem),)
+    return tuple(str(p) for p in dem)
+
+
+def read_dem(path, geoid_offset_m: float = 0.0, geoid=None, bounds=None) -> Dem:
+    """Band 1 of a DEM (any raster GDAL reads and a CRS pyproj understands): one file, a VRT,
+    or several files (tiles, mosaicked on the first file's grid).
+
+    ``bounds`` (lon_min, lat_min, lon_max, lat_max) reads only the window that covers them;
+    ``geoid`` (a grid file, see :func:`sargeo.geoid.resolve`) takes the heights as orthometric
+    and makes them ellipsoidal per pixel; ``geoid_offset_m`` is added to every height."""
     import rasterio
+    paths = dem_paths(path)
+    if not paths:
+        raise InputError("--dem", "value", "at least one DEM file")
+    label = paths[0] if len(paths) == 1 else f"{paths[0]} (+{len(paths) - 1} more)"
+    datasets = []
     try:
-        with rasterio.open(path) as ds:
-            if ds.crs is None:
-                raise InputError(path, "crs", "a georeferenced raster (no CRS found)")
-            data = np.ascontiguousarray(ds.read(1).astype(float))
-            if ds.nodata is not None:
-                data[data == ds.nodata] = np.nan
-            data[~np.isfinite(data)] = np.nan
-            if not np.isfinite(data).any():
-                raise InputError(path, "band 1", "heights (every pixel is nodata)",
-                                 got=f"nodata {ds.nodata}")
+        for p in paths:
             try:
-                crs = pyproj.CRS.from_user_input(ds.crs.to_wkt())
-            except pyproj.exceptions.CRSError:
-                raise InputError(path, "crs", "a CRS pyproj understands",
-                                 got=str(ds.crs)) from None
-            return Dem(data, ds.transform, crs, str(path), geoid_offset_m)
-    except rasterio.errors.RasterioIOError as exc:
-        raise InputError(path, "(file)", "a readable GeoTIFF", got=str(exc).split("\n")[0]) from None
+                datasets.append(rasterio.open(p))
+            except rasterio.errors.RasterioIOError as exc:
+                raise InputError(p, "(file)", "a readable raster (GeoTIFF, VRT)",
+                                 got=str(exc).split("\n")[0]) from None
+        crs = _dem_crs(datasets)
+        data, transform, nodata = _dem_window(datasets, crs, bounds, label)
+    finally:
+        for ds in datasets:
+            ds.close()
+    data = np.ascontiguousarray(data.astype(float))
+    if nodata is not None:
+        data[data == nodata] = np.nan
+    data[~np.isfinite(data)] = np.nan
+    if not np.isfinite(data).any():
+        raise InputError(label, "band 1", "heights (every pixel is nodata"
+                         + (" in the window the scenes need)" if bounds is not None else ")"),
+                         got=f"nodata {nodata}")
+    if geoid is not None:
+        from ..geoid import undulation_on_raster
+        n = undulation_on_raster(transform, crs, data.shape[0], data.shape[1], geoid)
+        miss = int(np.sum(np.isfinite(data) & ~np.isfinite(n)))
+        if miss:
+            import logging
+            logging.getLogger(__name__).warning(
+                "%s: %d DEM pixels lie outside the geoid grid %s: nodata", label, miss, geoid)
+        data = data + n
+    return Dem(data, transform, crs, label, geoid_offset_m)
+
+
+def _dem_crs(datasets) -> pyproj.CRS:
+    crs = None
+    for ds in datasets:
+        if ds.crs is None:
+            raise InputError(ds.name, "crs", "a georeferenced raster (no CRS found)")
+        try:
+            c = pyproj.CRS.from_user_input(ds.crs.to_wkt())
+        except pyproj.exceptions.CRSError:
+            raise InputError(ds.name, "crs", "a CRS pyproj understands",
+                             got=str(ds.crs)) from None
+        if crs is None:
+            crs = c
+        elif not c.equals(crs, ignore_axis_order=True):
+            raise InputError(ds.name, "crs", f"the CRS of {datasets[0].name} (DEM tiles must "
+                             "share one CRS)", got=c.name)
+    return crs
+
+
+def _dem_window(datasets, crs, bounds, label):
+    """(heights, transform, nodata) of the DEM files over ``bounds`` (geodetic), or whole."""
+    import rasterio.merge
+    import rasterio.windows
+    box = None
+    if bounds is not None:
+        from rasterio.warp import transform_bounds
+        box = transform_bounds("EPSG:4326", crs.to_wkt(), *bounds, densify_pts=21)
+    nodata = datasets[0].nodata
+    if len(datasets) == 1:
+        ds = datasets[0]
+        if box is None:
+            return ds.read(1), ds.transform, nodata
+        w = rasterio.windows.from_bounds(*box, transform=ds.transform)
+        c0 = int(np.floor(w.col_off)) - 2
+        r0 = int(np.floor(w.row_off)) - 2
+        c1 = int(np.ceil(w.col_off + w.width)) + 2
+        r1 = int(np.ceil(w.row_off + w.height)) + 2
+        c0, r0 = max(c0, 0), max(r0, 0)
+        c1, r1 = min(c1, ds.width), min(r1, ds.height)
+        if c1 <= c0 or r1 <= r0:
+            return _outside(label, ds, bounds)
+        w = rasterio.windows.Window(c0, r0, c1 - c0, r1 - r0)
+        return ds.read(1, window=w), ds.window_transform(w), nodata
+    res = datasets[0].res
+    if box is not None:
+        box = (box[0] - 2 * res[0], box[1] - 2 * res[1], box[2] + 2 * res[0], box[3] + 2 * res[1])
+        lo = [max(box[0], min(d.bounds.left for d in datasets)),
+              max(box[1], min(d.bounds.bottom for d in datasets))]
+        hi = [min(box[2], max(d.bounds.right for d in datasets)),
+              min(box[3], max(d.bounds.top for d in datasets))]
+        if not (hi[0] > lo[0] and hi[1] > lo[1]):
+            return _outside(label, datasets[0], bounds)
+        # on the first file's pixel lattice, so that no pixel is resampled
+        t = datasets[0].transform
+        fl, ce = np.floor, np.ceil
+        box = (t.c + fl((lo[0] - t.c) / res[0]) * res[0], t.f - ce((t.f - lo[1]) / res[1]) * res[1],
+               t.c + ce((hi[0] - t.c) / res[0]) * res[0], t.f - fl((t.f - hi[1]) / res[1]) * res[1])
+    fill = nodata if nodata is not None else np.nan
+    data, transform = rasterio.merge.merge(datasets, bounds=box, res=res, nodata=fill,
+                                           indexes=[1], dtype="float64")
+    return data[0], transform, fill
+
+
+def _outside(label, ds, bounds):
+    raise InputError(label, "extent", "a DEM that covers the scenes (lon %.4f..%.4f, lat "
+                     "%.4f..%.4f)" % (bounds[0], bounds[2], bounds[1], bounds[3]),
+                     got="bounds %s in %s" % (tuple(round(v, 4) for v in ds.bounds),
+                                              ds.crs.to_string() if ds.crs else "?"))
 
 
 def write_geotiff(path, data, transform, crs, nodata=None, tags=None,

@@ -298,7 +298,7 @@ def single_scene_ortho(model, raster_path, dem, grid: OutputGrid, out_path,
     folder = out_path.parent if str(out_path.parent) else Path(".")
     folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f".{out_path.name}.", dir=folder) as tmp:
-        src = DemSource(None, dem.geoid_offset_m, dem)
+        src = DemSource(None, dem)
         job = plan_single(model, raster_path, dem, src, grid, options, tmp)
         n = len(job.windows[0].tiles)
         done = data_px = foot_px = 0

@@ -23,23 +23,21 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class DemSource:
-    """How a worker gets the DEM: a path (read once per worker process) and the geoid offset;
-    or, in this process only, the Dem itself."""
+    """How a worker gets the DEM: a :class:`sargeo.io.raster.DemSpec` (read once per worker
+    process); or, in this process only, the Dem itself."""
 
-    path: Optional[str]
-    geoid_offset_m: float = 0.0
+    spec: Optional[object]
     dem: object = field(default=None, compare=False, repr=False)
 
     def load(self):
         if self.dem is not None:
             return self.dem
-        from ..io.raster import read_dem
-        return read_dem(self.path, geoid_offset_m=self.geoid_offset_m)
+        return self.spec.read()
 
     def __getstate__(self):
-        # a Dem in memory stays in this process; workers read the file
+        # a Dem in memory stays in this process; workers read the files
         state = dict(self.__dict__)
-        if state["path"] is not None:
+        if state["spec"] is not None:
             state["dem"] = None
         return state
 
@@ -77,10 +75,11 @@ class OrthoJob:
             h.update(json.dumps(scene_to_dict(sc), sort_keys=True, default=str).encode())
         for m in self.models:
             h.update(repr((m.kind, m.correction)).encode())
-        if self.dem.path is not None:
-            st = os.stat(self.dem.path)
-            h.update(f"{Path(self.dem.path).resolve()}|{st.st_size}|{st.st_mtime_ns}".encode())
-        h.update(f"{self.dem.geoid_offset_m}|{self.options}|{self.want_score}".encode())
+        if self.dem.spec is not None:
+            h.update(self.dem.spec.identity().encode())
+        else:
+            h.update(f"{self.dem.dem.source}|{self.dem.dem.geoid_offset_m}".encode())
+        h.update(f"{self.options}|{self.want_score}".encode())
         g = self.grid
         h.update(f"{g.crs.to_wkt()}|{tuple(g.transform)}|{g.width}|{g.height}".encode())
         return h.hexdigest()[:32]
@@ -103,7 +102,7 @@ _DEM: dict = {}
 
 
 def _dem(job: OrthoJob):
-    key = (job.dem.path, job.dem.geoid_offset_m, id(job.dem.dem))
+    key = (job.dem.spec, id(job.dem.dem))
     if key not in _DEM:
         _DEM.clear()
         _DEM[key] = job.dem.load()
