@@ -27,6 +27,8 @@ import math
 import numba as nb
 import numpy as np
 
+from . import _kernel_cache  # noqa: F401 - the kernel cache, before any kernel
+
 WGS84_A = 6378137.0
 WGS84_F = 1.0 / 298.257223563
 WGS84_B = WGS84_A * (1.0 - WGS84_F)

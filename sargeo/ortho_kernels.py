@@ -10,6 +10,8 @@ import math
 import numba as nb
 import numpy as np
 
+from . import _kernel_cache  # noqa: F401 - the kernel cache, before any kernel
+
 from .kernels import _sized, bilinear_at, node_cells
 
 

@@ -92,6 +92,8 @@ import math  # noqa: E402
 
 import numba as nb  # noqa: E402
 
+from . import _kernel_cache  # noqa: E402,F401 - the kernel cache, before any kernel
+
 
 @nb.njit(cache=True, nogil=True)
 def _clip(xs, ys, n, edge, value, keep_below, ox, oy):
@@ -168,11 +170,12 @@ def _splat_triangle(l, c, weight, r0, c0, out):
 
 
 @nb.njit(cache=True, nogil=True, parallel=True)
-def accumulate_area(line, col, ecef, sensor, up, r0, c0, out):
-    """:func:`accumulate_rows` over bands of rows in parallel, each band into its own copy of
-    ``out`` (facets of different bands may share radar pixels), summed at the end."""
+def accumulate_area(line, col, ecef, sensor, up, r0, c0, out, threads):
+    """:func:`accumulate_rows` over bands of rows on ``threads`` threads, each band into its
+    own copy of ``out`` (facets of different bands may share radar pixels), summed at the end.
+    (``threads`` comes from the caller: numba cannot cache a function that asks for it.)"""
     R = line.shape[0]
-    nchunk = min(nb.get_num_threads(), max(1, (R - 1) // 16))
+    nchunk = min(threads, max(1, (R - 1) // 16))
     parts = np.zeros((nchunk,) + out.shape)
     for k in nb.prange(nchunk):
         a = (R - 1) * k // nchunk
@@ -283,7 +286,8 @@ def illuminated_ratio(model, grid, tile, dem, window, margins):
     r0, r1, c0, c1 = window
     acc = np.zeros((r1 - r0, c1 - c0))
     accumulate_area(np.ascontiguousarray(line), np.ascontiguousarray(col),
-                    np.ascontiguousarray(ecef), np.ascontiguousarray(sensor), up, r0, c0, acc)
+                    np.ascontiguousarray(ecef), np.ascontiguousarray(sensor), up, r0, c0, acc,
+                    nb.get_num_threads())
     return acc / beta_area(model, np.arange(r0, r1), np.arange(c0, c1))
 
 
