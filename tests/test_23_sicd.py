@@ -1,0 +1,116 @@
+"""SICD projection (NGA.STND.0024-3 Vol. 3) against sarpy.geometry.point_projection on every
+fixture, RMA and PFA: a 50 x 50 grid over the whole image at three heights."""
+
+import glob
+import warnings
+
+import numpy as np
+import pytest
+
+from sargeo import sicd
+from sargeo.geodesy import from_ecef
+from sargeo_cli.main import main
+
+from .conftest import SHARED_FIXTURES
+
+FILES = sorted(f for f in glob.glob(str(SHARED_FIXTURES / "sicd" / "*"))
+               if f.endswith((".nitf", ".xml")) and "_040" not in f)
+BROKEN = SHARED_FIXTURES / "sicd" / "cropped_sicd_040.nitf"
+pytestmark = pytest.mark.skipif(not FILES, reason="SICD fixtures not found")
+
+
+def _sarpy_meta(f):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if f.endswith(".xml"):
+            from sarpy.io.complex.sicd_elements.SICD import SICDType
+            return SICDType.from_xml_file(f)
+        from sarpy.io.complex.sicd import SICDReader
+        return SICDReader(f).sicd_meta
+
+
+@pytest.mark.parametrize("f", FILES, ids=lambda f: f.split("/")[-1][:24])
+def test_projection_equals_sarpy_everywhere(f):
+    from sarpy.geometry import point_projection as pp
+    g = sicd.read_sicd(f)
+    meta = _sarpy_meta(f)
+    # the SCP is the SCP pixel
+    r, c, ok = g.ground_to_image(g.scp[None])
+    assert ok[0]
+    assert abs(r[0] - (g.scp_pixel[0] - g.first_row)) < 1e-6
+    assert abs(c[0] - (g.scp_pixel[1] - g.first_col)) < 1e-6
+    rr, cc = np.meshgrid(np.linspace(0, g.rows - 1, 50), np.linspace(0, g.cols - 1, 50),
+                         indexing="ij")
+    rr, cc = rr.ravel(), cc.ravel()
+    h_scp = float(from_ecef(g.scp[None])[2][0])
+    for h in (h_scp - 300.0, h_scp, h_scp + 1500.0):
+        ours = g.image_to_ground(rr, cc, h)
+        ref = pp.image_to_ground(np.stack([rr, cc], -1), meta, projection_type="HAE", hae0=h,
+                                 tolerance=1e-8, max_iterations=50)
+        assert np.all(np.isfinite(ours))
+        assert np.max(np.linalg.norm(ours - ref, axis=-1)) < 1e-3          # 1 mm
+        # on the height asked, and on the pixel's R/Rdot contour (closed-form check)
+        assert np.max(np.abs(from_ecef(ours)[2] - h)) < 1e-5
+        t, arp, varp, r_px, rdot_px = g.rrdot(*g.image_coordinates(rr, cc))
+        d = arp - ours
+        rng = np.linalg.norm(d, axis=-1)
+        assert np.max(np.abs(rng - r_px)) < 1e-5
+        assert np.max(np.abs(np.einsum("ij,ij->i", varp, d) / rng - rdot_px)) < 1e-6
+        row, col, ok = g.ground_to_image(ref)
+        ref_img = pp.ground_to_image(ref, meta, tolerance=1e-8, max_iterations=50)[0]
+        assert ok.all()
+        assert np.max(np.abs(row - ref_img[:, 0])) < 1e-3                  # 0.001 px
+        assert np.max(np.abs(col - ref_img[:, 1])) < 1e-3
+        assert np.max(np.abs(row - rr)) < 1e-3 and np.max(np.abs(col - cc)) < 1e-3
+
+
+def test_project_command_on_a_sicd(tmp_path, capsys):
+    f = next(f for f in FILES if f.endswith("sicd_50x50.nitf"))
+    im = tmp_path / "im.csv"
+    im.write_text("id,line,column\nA,0,0\nB,25.5,30\nC,49,49\n")
+    g_csv, back = tmp_path / "g.csv", tmp_path / "i.csv"
+    assert main(["project", f, "--to", "ground", "--points", str(im), "--height", "100",
+                 "--out", str(g_csv)]) == 0
+    assert main(["project", f, "--to", "image", "--points", str(g_csv), "--out", str(back)]) == 0
+    import csv
+    rows = list(csv.DictReader(open(back)))
+    want = {"A": (0, 0), "B": (25.5, 30), "C": (49, 49)}
+    for r in rows:
+        # the ground file holds 1e-9 degree and 0.1 mm: 1e-4 px here
+        assert abs(float(r["line"]) - want[r["id"]][0]) < 1e-4
+        assert abs(float(r["column"]) - want[r["id"]][1]) < 1e-4
+        assert r["azimuth_time"].startswith("20") and float(r["slant_range_m"]) > 1e5
+
+
+def _cli_error(tmp_path, capsys, f):
+    pts = tmp_path / "p.csv"
+    pts.write_text("id,x,y,z\nA,0,0,0\n")
+    code = main(["project", str(f), "--to", "image", "--points", str(pts),
+                 "--out", str(tmp_path / "o.csv")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert not (tmp_path / "o.csv").exists()
+    return err[0]
+
+
+def test_missing_drate_sf_poly_is_named(tmp_path, capsys):
+    if not BROKEN.is_file():
+        pytest.skip("no cropped_sicd_040.nitf")
+    assert "RMA.INCA.DRateSFPoly" in _cli_error(tmp_path, capsys, BROKEN)
+
+
+def test_unsupported_image_formation_is_named(tmp_path, capsys):
+    src = next(f for f in FILES if f.endswith(".xml"))
+    text = open(src).read().replace("<ImageFormAlgo>PFA</ImageFormAlgo>",
+                                    "<ImageFormAlgo>RGAZCOMP</ImageFormAlgo>")
+    f = tmp_path / "x.sicd.xml"
+    f.write_text(text)
+    assert "ImageFormation.ImageFormAlgo" in _cli_error(tmp_path, capsys, f)
+
+
+def test_other_commands_say_sicd_is_for_project(tmp_path, capsys):
+    f = next(f for f in FILES if f.endswith("sicd_50x50.nitf"))
+    code = main(["ortho", f, "--dem", str(tmp_path / "none.tif"), "--out",
+                 str(tmp_path / "o.tif")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and "SICD" in err[-1]
