@@ -64,10 +64,11 @@ def _control_ids(args):
 
 
 def run(args) -> int:
-    from sargeo.adjustment import AdjustmentOptions, BlockProblem, adjust
+    from sargeo.adjustment import AdjustmentOptions, adjust
     from sargeo.errors import InputError
-    from sargeo.geodesy import parse_crs, to_ecef
+    from sargeo.geodesy import parse_crs
     from sargeo.io.points_csv import read_ground_points, read_measurements
+    from sargeo.problem import adjustment_report, build_problem, summary_table
 
     from .common import check_output_file
     crs = parse_crs(args.crs)
@@ -78,52 +79,11 @@ def run(args) -> int:
     if not files:
         raise InputError("SCENES", "(arguments)", "at least one scene file")
     scenes = [load_scene(f) for f in files]
-    ids = [s.id for s in scenes]
-    dup = {i for i in ids if ids.count(i) > 1}
-    if dup:
-        raise InputError("SCENES", "id", "unique scene ids", got=sorted(dup)[0])
-    scene_index = {s: k for k, s in enumerate(ids)}
     known = read_ground_points(args.points)
     meas = read_measurements(args.measurements)
-    if any(s is None for s in meas.scene_ids):
-        raise InputError(args.measurements, "(header)", "columns point_id,scene_id,line,column")
-    unknown_scenes = sorted({s for s in meas.scene_ids if s not in scene_index})
-    if unknown_scenes:
-        raise InputError(args.measurements, "scene_id",
-                         "ids of the given scenes", got=unknown_scenes[0])
     control = _control_ids(args)
-    known_index = {pid: k for k, pid in enumerate(known.ids)}
-    missing = [c for c in control if c not in known_index]
-    if missing:
-        raise InputError("--control", "id", f"ids of points in {args.points}", got=missing[0])
-
-    point_ids = list(known.ids)
-    index = dict(known_index)
-    for pid in meas.point_ids:
-        if pid not in index:
-            index[pid] = len(point_ids)
-            point_ids.append(pid)
-    n_p = len(point_ids)
-    known_ecef = np.full((n_p, 3), np.nan)
-    if known.xyz.size:
-        known_ecef[:len(known.ids)] = to_ecef(known.xyz[:, 0], known.xyz[:, 1], known.xyz[:, 2],
-                                              crs)
-    sig = np.full((n_p, 3), args.gcp_sigma_m)
-    if known.sigma_m is not None:
-        s = known.sigma_m
-        sig[:len(known.ids)] = np.where(np.isfinite(s), s, args.gcp_sigma_m)
-    ctrl = np.zeros(n_p, dtype=bool)
-    ctrl[[index[c] for c in control]] = True
-    mp = np.array([index[p] for p in meas.point_ids], dtype=int)
-    ms = np.array([scene_index[s] for s in meas.scene_ids], dtype=int)
-    counts = np.bincount(mp, minlength=n_p)
-    once = ~ctrl & (counts == 1)
-    if once.any():
-        log.warning("%d points are measured in one scene only and cannot be intersected "
-                    "(e.g. %s); left out", int(once.sum()), point_ids[int(np.argmax(once))])
-    sigma = np.where(np.isfinite(meas.sigma_px), meas.sigma_px, args.sigma_px)
-    problem = BlockProblem(tuple(scenes), tuple(point_ids), known_ecef, sig, ctrl, mp, ms,
-                           meas.line, meas.column, sigma)
+    problem = build_problem(scenes, known, meas, control, crs, args.gcp_sigma_m, args.sigma_px,
+                            sources=(args.points, args.measurements, "--control"))
     opts = AdjustmentOptions(model=args.model, self_calibration=args.self_calibration,
                              group_by=args.group_by, priors=priors_from(args),
                              robust=not args.no_robust)
@@ -134,78 +94,13 @@ def run(args) -> int:
     from sargeo.adjustment import CONVERGED
     if result.converged:
         log.info("converged after %d iterations: %s", result.iterations, CONVERGED)
-    report = build_report(problem, result, opts)
+    report = adjustment_report(problem, result, opts)
     _write_outputs(args, problem, result, report, crs)
     print(summary_table(report))
     if not result.converged:
         log.warning("the adjustment did not converge: %s", result.reason)
         return 1
     return 0
-
-
-def _enu_diff(a, b):
-    from sargeo.geodesy import enu_basis, geodetic
-    g = geodetic(b)
-    r = enu_basis(g[:, 0], g[:, 1])
-    return np.einsum("nij,nj->ni", r, a - b)
-
-
-def _stats(d):
-    if d.shape[0] == 0:
-        return {"count": 0}
-    plane = np.hypot(d[:, 0], d[:, 1])
-    return {"count": int(d.shape[0]), "rms_plane_m": float(np.sqrt(np.mean(plane ** 2))),
-            "rms_height_m": float(np.sqrt(np.mean(d[:, 2] ** 2))),
-            "max_plane_m": float(plane.max()), "max_height_m": float(np.abs(d[:, 2]).max())}
-
-
-def build_report(problem, result, opts) -> dict:
-    p = problem
-    act = ~result.rejected & result.used_points[p.meas_point] & np.isfinite(result.v_x)
-    known = np.isfinite(p.known_ecef[:, 0])
-    chk = known & ~p.control & result.used_points
-    ctl = p.control & result.used_points
-    rep = {"model": opts.model, "converged": bool(result.converged),
-           "iterations": int(result.iterations), "sigma0": result.sigma0}
-    if not result.converged:
-        rep["reason"] = result.reason
-    rep.update(result.statistics)
-    rep["image_residuals"] = {"rms_line_px": float(np.sqrt(np.mean(result.v_x[act] ** 2))),
-                              "rms_column_px": float(np.sqrt(np.mean(result.v_y[act] ** 2)))}
-    rep["control"] = _stats(_enu_diff(result.points_ecef[ctl], p.known_ecef[ctl]))
-    rep["check"] = _stats(_enu_diff(result.points_ecef[chk], p.known_ecef[chk]))
-    rep["calibration"] = {k: {"dx0_px": c.dx0_px, "dy0_px": c.dy0_px, "sd_dx0_px": c.sd_dx0_px,
-                              "sd_dy0_px": c.sd_dy0_px}
-                          for k, c in result.orientation.calibration.items()}
-    rep["rejected"] = [{"point_id": p.point_ids[p.meas_point[k]],
-                        "scene_id": p.scenes[p.meas_scene[k]].id,
-                        "line_px": float(result.v_x[k]), "column_px": float(result.v_y[k])}
-                       for k in np.flatnonzero(result.rejected)]
-    rep["unused_points"] = int((~result.used_points).sum())
-    return rep
-
-
-def summary_table(rep) -> str:
-    def f(d, k):
-        v = d.get(k)
-        return "-" if v is None else f"{v:.3f}"
-    lines = [f"model {rep['model']}  converged {rep['converged']}  iterations {rep['iterations']}"
-             f"  sigma0 {rep['sigma0']:.3f}  redundancy {rep['redundancy']}",
-             f"image residuals rms: line {rep['image_residuals']['rms_line_px']:.3f} px, "
-             f"column {rep['image_residuals']['rms_column_px']:.3f} px;  "
-             f"rejected {len(rep['rejected'])}",
-             f"{'':10}{'count':>7}{'rms plane m':>13}{'rms height m':>14}{'max plane m':>13}"
-             f"{'max height m':>14}"]
-    for name in ("control", "check"):
-        d = rep[name]
-        lines.append(f"{name:10}{d['count']:>7}{f(d, 'rms_plane_m'):>13}{f(d, 'rms_height_m'):>14}"
-                     f"{f(d, 'max_plane_m'):>13}{f(d, 'max_height_m'):>14}")
-    for k, c in rep["calibration"].items():
-        sdx = "-" if c["sd_dx0_px"] is None else f"{c['sd_dx0_px']:.3f}"
-        sdy = "-" if c["sd_dy0_px"] is None else f"{c['sd_dy0_px']:.3f}"
-        lines.append(f"calibration {k}: dx0 {c['dx0_px']:.3f} +- {sdx} px, "
-                     f"dy0 {c['dy0_px']:.3f} +- {sdy} px")
-    return "\n".join(lines)
 
 
 def _write_outputs(args, problem, result, report, crs):
