@@ -560,38 +560,74 @@ CONVERGED = ("the last Gauss-Newton step changed the weighted sum of squares by 
 
 def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
             progress: Optional[Callable]) -> AdjustmentResult:
-    p = problem
-    n_meas = p.meas_point.size
-    if n_meas == 0:
-        raise InputError("measurements", "(rows)", "at least one image measurement")
-    lay = _Layout(p, opts)
-    if not p.control.any() and not np.isfinite(opts.priors.pos_sigma_m):
-        raise SolverError("no ground control and no POS position prior: the block has no datum "
-                          "(give --control or a finite --pos-sigma-m)")
-    counts = np.bincount(p.meas_point, minlength=len(p.point_ids))
-    used = (counts >= 2) | (p.control & (counts >= 1))
-    unknown = ~np.isfinite(p.known_ecef[:, 0])
-    solver = _Solver(p, opts)
-    clock = [time.perf_counter()]
-    pts = initial_points(p, opts, solver=solver)
-    used &= np.isfinite(pts[:, 0]) | ~unknown
-    active = used[p.meas_point].copy()
-    # points whose rays do not intersect (e.g. seen only from one straight strip: the range
-    # circles coincide) have no height: leave them out rather than poison the solution
-    weak = _weak_points(solver, np.zeros(lay.n), pts, active, used) | _one_line(p, used)
-    if weak.any():
-        log.warning("%d points are seen from one line of flight only and cannot be "
-                    "intersected; left out", int(weak.sum()))
-        used &= ~weak
-        active &= used[p.meas_point]
-    clock.append(time.perf_counter())
-    state = {"x": np.zeros(lay.n), "pts": pts, "weights": np.ones(n_meas), "it": 0,
-             "factors": None, "lin": None, "reason": ""}
-    rejected = np.zeros(n_meas, dtype=bool)
+    run = _Run(problem, opts, progress)
+    converged = run.solve()
+    return run.result(converged)
 
-    huber_iterations = 6
 
-    def gauss_newton(huber: bool) -> bool:
+class _Run:
+    """One adjustment, phase by phase: the initial points (:meth:`__init__`), Gauss-Newton
+    (:meth:`gauss_newton`, with Huber weights or without), the robust rounds
+    (:meth:`reject` and :meth:`readmit`) and the statistics and precisions
+    (:meth:`result`)."""
+
+    HUBER_ITERATIONS = 6
+
+    def __init__(self, problem: BlockProblem, opts: AdjustmentOptions,
+                 progress: Optional[Callable]):
+        p = self.p = problem
+        self.opts = opts
+        self.progress = progress
+        n_meas = p.meas_point.size
+        if n_meas == 0:
+            raise InputError("measurements", "(rows)", "at least one image measurement")
+        self.lay = _Layout(p, opts)
+        if not p.control.any() and not np.isfinite(opts.priors.pos_sigma_m):
+            raise SolverError("no ground control and no POS position prior: the block has no "
+                              "datum (give --control or a finite --pos-sigma-m)")
+        counts = np.bincount(p.meas_point, minlength=len(p.point_ids))
+        used = (counts >= 2) | (p.control & (counts >= 1))
+        unknown = ~np.isfinite(p.known_ecef[:, 0])
+        self.solver = _Solver(p, opts)
+        self.clock = [time.perf_counter()]
+        pts = initial_points(p, opts, solver=self.solver)
+        used &= np.isfinite(pts[:, 0]) | ~unknown
+        active = used[p.meas_point].copy()
+        # points whose rays do not intersect (e.g. seen only from one straight strip: the
+        # range circles coincide) have no height: leave them out rather than poison the
+        # solution
+        weak = (_weak_points(self.solver, np.zeros(self.lay.n), pts, active, used)
+                | _one_line(p, used))
+        if weak.any():
+            log.warning("%d points are seen from one line of flight only and cannot be "
+                        "intersected; left out", int(weak.sum()))
+            used &= ~weak
+            active &= used[p.meas_point]
+        self.clock.append(time.perf_counter())
+        self.used, self.active = used, active
+        self.used0 = used.copy()
+        self.rejected = np.zeros(n_meas, dtype=bool)
+        self.state = {"x": np.zeros(self.lay.n), "pts": pts, "weights": np.ones(n_meas),
+                      "it": 0, "factors": None, "lin": None, "reason": "", "phase": ""}
+
+    def solve(self) -> bool:
+        """Huber rounds (robust), Gauss-Newton, rejection and re-admission rounds."""
+        converged = True
+        if self.opts.robust:
+            self.state["phase"] = PHASES["huber"]
+            converged = self.gauss_newton(huber=True)
+            self.state["weights"] = np.ones(self.p.meas_point.size)
+        self.state["phase"] = PHASES["gauss-newton"]
+        converged = converged and self.gauss_newton(huber=False)
+        if self.opts.robust:
+            converged = self.reject(converged)
+            converged = self.readmit(converged)
+        return converged
+
+    # -- Gauss-Newton ---------------------------------------------------------------------------
+    def gauss_newton(self, huber: bool) -> bool:
+        p, opts, lay, solver, state = self.p, self.opts, self.lay, self.solver, self.state
+        active, used = self.active, self.used
         x, pts, weights = state["x"], state["pts"], state["weights"]
         state["factors_at_solution"] = False
         lam = 0.0
@@ -619,8 +655,8 @@ def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
             # at the solution to within that step: the precisions can reuse them
             state.update(x=x, pts=pts, lin=lin, factors=factors,
                          factors_at_solution=undamped and small and not huber)
-            if progress is not None:
-                progress(state["it"], cost, state["phase"])
+            if self.progress is not None:
+                self.progress(state["it"], cost, state["phase"])
             if huber:
                 u = np.hypot(lin[0], lin[1]) / p.meas_sigma / math.sqrt(2.0)
                 s0 = 1.4826 * np.median(u[active]) if active.any() else 1.0
@@ -629,96 +665,131 @@ def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
                 state["weights"] = weights
                 lin = solver.linearise(x, pts, active, weights)
                 cost = solver.cost(lin[0], lin[1], x, pts, active, weights)
-            if small or (huber and state["it"] >= huber_iterations):
+            if small or (huber and state["it"] >= self.HUBER_ITERATIONS):
                 return True
         state["reason"] = f"no convergence in {opts.max_iterations} iterations"
         return False
 
-    converged = True
-    used0 = used.copy()
-    if opts.robust:
-        state["phase"] = PHASES["huber"]
-        converged = gauss_newton(huber=True)
-        state["weights"] = np.ones(n_meas)
-    state["phase"] = PHASES["gauss-newton"]
-    converged = converged and gauss_newton(huber=False)
-    rounds = 0
-    while converged and opts.robust and rounds < 20:
-        vx, vy = state["lin"][0], state["lin"][1]
+    # -- robust rounds --------------------------------------------------------------------------
+    def _robust_sigma0(self) -> float:
+        """Robust sigma0 of the active residuals, floored at half the a-priori sigma: with
+        little redundancy (two-ray points) residuals are small and a bare MAD would reject
+        good rays."""
+        p, active = self.p, self.active
+        vx, vy = self.state["lin"][0], self.state["lin"][1]
         comp = np.concatenate([vx[active], vy[active]]) / np.tile(p.meas_sigma[active], 2)
-        # robust sigma0 of the residuals, floored at half the a-priori sigma: with little
-        # redundancy (two-ray points) residuals are small and a bare MAD would reject good rays
-        s0r = max(1.4826 * np.median(np.abs(comp)), 0.5)
-        norm = np.maximum(np.abs(vx), np.abs(vy)) / p.meas_sigma / s0r
-        bad = np.flatnonzero(active & (norm > opts.reject_threshold))
-        if bad.size == 0:
-            break
-        rounds += 1
-        # one ray per flagged point goes: the one whose removal leaves the other rays most
-        # consistent (a blunder pulls the point, so the worst residual can sit on a good ray)
-        worst = _leave_one_out(solver, state["x"], state["pts"], active,
-                               np.unique(p.meas_point[bad]), norm)
-        rejected[worst] = True
-        active[worst] = False
-        cnt = np.bincount(p.meas_point[active], minlength=len(p.point_ids))
-        used &= (cnt >= 2) | (p.control & (cnt >= 1))
-        active &= used[p.meas_point]
-        state["phase"] = f"{PHASES['rejection']} {rounds} ({worst.size} rays out)"
-        converged = gauss_newton(huber=False)
-    # re-admission: a good ray of a point with a blunder can look worst while the blunder
-    # still pulls the point; once the solution is clean it fits again and comes back
-    for _ in range(3):
-        if not (converged and opts.robust and rejected.any()):
-            break
-        cand = np.flatnonzero(rejected & used0[p.meas_point])
-        cand = cand[np.isfinite(state["pts"][p.meas_point[cand], 0])]
-        if cand.size == 0:
-            break
-        probe = np.zeros(n_meas, dtype=bool)
-        probe[cand] = True
-        lin_r = solver.linearise(state["x"], state["pts"], probe, np.ones(n_meas), False)
-        vx, vy = state["lin"][0], state["lin"][1]
-        comp = np.concatenate([vx[active], vy[active]]) / np.tile(p.meas_sigma[active], 2)
-        s0r = max(1.4826 * np.median(np.abs(comp)), 0.5)
-        norm = np.maximum(np.abs(lin_r[0][cand]), np.abs(lin_r[1][cand])) / p.meas_sigma[cand]
-        back = cand[norm <= opts.reject_threshold * s0r]
-        if back.size == 0:
-            break
-        rejected[back] = False
-        active[back] = True
-        cnt = np.bincount(p.meas_point[active], minlength=len(p.point_ids))
-        used[:] = used0 & ((cnt >= 2) | (p.control & (cnt >= 1)))
-        active &= used[p.meas_point]
-        state["phase"] = f"{PHASES['readmission']} ({back.size} rays back)"
-        converged = gauss_newton(huber=False)
-    x, pts, lin = state["x"], state["pts"], state["lin"]
-    it_total, reason = state["it"], state["reason"]
-    vx_all, vy_all = lin[0].copy(), lin[1].copy()
-    off = np.flatnonzero(~active & np.isfinite(pts[p.meas_point, 0]))
-    if off.size:
-        vx_all[off], vy_all[off], _ = _residuals_at(solver, x, off, pts[p.meas_point[off]])
-    clock.append(time.perf_counter())
-    # the precision comes from the undamped normal equations at the solution
-    factors = state["factors"] if state.get("factors_at_solution") else None
-    if factors is None and opts.precision:
-        factors = solver.solve_step(x, pts, active, np.ones(n_meas), used, 0.0, lin)[3]
-    if not opts.precision:
-        factors = None
-    # statistics and precisions
-    vx, vy = lin[0], lin[1]
-    n_obs_img = 2 * int(active.sum())
-    n_ctrl = 3 * len(solver.ctrl_idx)
-    n_unk = lay.n + 3 * int(used.sum())
-    redundancy = n_obs_img + n_ctrl + lay.n - n_unk
-    vtpv = float(np.nansum(((vx ** 2 + vy ** 2) / p.meas_sigma ** 2)[active]))
-    vtpv += float(np.sum((x / lay.prior_sd) ** 2))
-    if solver.ctrl_idx.size:
-        d = pts[solver.ctrl_idx] - p.known_ecef[solver.ctrl_idx]
-        vtpv += float(np.einsum("ni,nij,nj->", d, solver.wg, d))
-    sigma0 = math.sqrt(vtpv / max(redundancy, 1))
-    sd_x = np.full(lay.n, np.nan)
-    point_sd = None
-    if factors is not None:
+        return max(1.4826 * np.median(np.abs(comp)), 0.5)
+
+    def _update_used(self, base):
+        p = self.p
+        cnt = np.bincount(p.meas_point[self.active], minlength=len(p.point_ids))
+        self.used[:] = base & ((cnt >= 2) | (p.control & (cnt >= 1)))
+        self.active &= self.used[p.meas_point]
+
+    def reject(self, converged: bool) -> bool:
+        """Rejection rounds: one ray per point whose normalized residual exceeds the
+        threshold, chosen by leave-one-out, until none does (at most 20 rounds)."""
+        p, opts = self.p, self.opts
+        rounds = 0
+        while converged and rounds < 20:
+            vx, vy = self.state["lin"][0], self.state["lin"][1]
+            s0r = self._robust_sigma0()
+            norm = np.maximum(np.abs(vx), np.abs(vy)) / p.meas_sigma / s0r
+            bad = np.flatnonzero(self.active & (norm > opts.reject_threshold))
+            if bad.size == 0:
+                break
+            rounds += 1
+            # one ray per flagged point goes: the one whose removal leaves the other rays most
+            # consistent (a blunder pulls the point, so the worst residual can sit on a good
+            # ray)
+            worst = _leave_one_out(self.solver, self.state["x"], self.state["pts"],
+                                   self.active, np.unique(p.meas_point[bad]), norm)
+            self.rejected[worst] = True
+            self.active[worst] = False
+            self._update_used(self.used.copy())
+            self.state["phase"] = f"{PHASES['rejection']} {rounds} ({worst.size} rays out)"
+            converged = self.gauss_newton(huber=False)
+        return converged
+
+    def readmit(self, converged: bool) -> bool:
+        """Re-admission: a good ray of a point with a blunder can look worst while the
+        blunder still pulls the point; once the solution is clean it fits again and comes
+        back."""
+        p, opts = self.p, self.opts
+        n_meas = p.meas_point.size
+        for _ in range(3):
+            if not (converged and self.rejected.any()):
+                break
+            cand = np.flatnonzero(self.rejected & self.used0[p.meas_point])
+            cand = cand[np.isfinite(self.state["pts"][p.meas_point[cand], 0])]
+            if cand.size == 0:
+                break
+            probe = np.zeros(n_meas, dtype=bool)
+            probe[cand] = True
+            lin_r = self.solver.linearise(self.state["x"], self.state["pts"], probe,
+                                          np.ones(n_meas), False)
+            s0r = self._robust_sigma0()
+            norm = (np.maximum(np.abs(lin_r[0][cand]), np.abs(lin_r[1][cand]))
+                    / p.meas_sigma[cand])
+            back = cand[norm <= opts.reject_threshold * s0r]
+            if back.size == 0:
+                break
+            self.rejected[back] = False
+            self.active[back] = True
+            self._update_used(self.used0)
+            self.state["phase"] = f"{PHASES['readmission']} ({back.size} rays back)"
+            converged = self.gauss_newton(huber=False)
+        return converged
+
+    # -- statistics and precisions --------------------------------------------------------------
+    def result(self, converged: bool) -> AdjustmentResult:
+        p, opts, lay, solver = self.p, self.opts, self.lay, self.solver
+        active, used, clock = self.active, self.used, self.clock
+        n_meas = p.meas_point.size
+        x, pts, lin = self.state["x"], self.state["pts"], self.state["lin"]
+        it_total, reason = self.state["it"], self.state["reason"]
+        vx_all, vy_all = lin[0].copy(), lin[1].copy()
+        off = np.flatnonzero(~active & np.isfinite(pts[p.meas_point, 0]))
+        if off.size:
+            vx_all[off], vy_all[off], _ = _residuals_at(solver, x, off, pts[p.meas_point[off]])
+        clock.append(time.perf_counter())
+        # the precision comes from the undamped normal equations at the solution
+        factors = self.state["factors"] if self.state.get("factors_at_solution") else None
+        if factors is None and opts.precision:
+            factors = solver.solve_step(x, pts, active, np.ones(n_meas), used, 0.0, lin)[3]
+        if not opts.precision:
+            factors = None
+        vx, vy = lin[0], lin[1]
+        n_obs_img = 2 * int(active.sum())
+        n_ctrl = 3 * len(solver.ctrl_idx)
+        n_unk = lay.n + 3 * int(used.sum())
+        redundancy = n_obs_img + n_ctrl + lay.n - n_unk
+        vtpv = float(np.nansum(((vx ** 2 + vy ** 2) / p.meas_sigma ** 2)[active]))
+        vtpv += float(np.sum((x / lay.prior_sd) ** 2))
+        if solver.ctrl_idx.size:
+            d = pts[solver.ctrl_idx] - p.known_ecef[solver.ctrl_idx]
+            vtpv += float(np.einsum("ni,nij,nj->", d, solver.wg, d))
+        sigma0 = math.sqrt(vtpv / max(redundancy, 1))
+        sd_x, point_sd = self._precisions(factors, pts, sigma0)
+        pts_out = np.where(used[:, None], pts, np.nan)
+        orientation = _orientation(lay, x, sd_x, opts, sigma0)
+        stats = {"observations": {"image": n_obs_img, "ground": n_ctrl, "pos": lay.n_orient,
+                                  "calibration": lay.n - lay.n_orient},
+                 "unknowns": n_unk, "redundancy": redundancy,
+                 # wall time: initial intersection (and the weak-point check), the
+                 # Gauss-Newton solution with the robust rounds, statistics and precisions
+                 "seconds": {"intersection": clock[1] - clock[0], "solve": clock[2] - clock[1],
+                             "precision": time.perf_counter() - clock[2]}}
+        return AdjustmentResult(orientation, pts_out, point_sd, vx_all, vy_all, self.rejected,
+                                used, sigma0, it_total, converged, reason, stats)
+
+    def _precisions(self, factors, pts, sigma0):
+        """Standard deviations of the unknowns and (optionally) ENU ones of the points, from
+        the factors of the normal equations at the solution."""
+        lay = self.lay
+        sd_x = np.full(lay.n, np.nan)
+        if factors is None:
+            return sd_x, None
         kind, fac, c, ca, order, starts, vinv = factors
         if kind == "dense":
             sinv = scipy.linalg.cho_solve(fac, np.eye(lay.n), check_finite=False)
@@ -734,21 +805,11 @@ def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
                 "ia,ab,ib->i", g[pos], scinv, g[pos]), np.diag(scinv)])
             band_args = (fac["n_orient"], pos, zb, fac["band"], g, scinv)
         sd_x = sigma0 * np.sqrt(np.clip(diag, 0, None))
-        if opts.point_precision:
+        point_sd = None
+        if self.opts.point_precision:
             cov = kernels.point_covariance(c, ca, order, starts, vinv, sinv, *band_args)
-            point_sd = _enu_sd(cov, pts, used, sigma0)
-    pts_out = np.where(used[:, None], pts, np.nan)
-    orientation = _orientation(lay, x, sd_x, opts, sigma0)
-    stats = {"observations": {"image": n_obs_img, "ground": n_ctrl, "pos": lay.n_orient,
-                              "calibration": lay.n - lay.n_orient},
-             "unknowns": n_unk, "redundancy": redundancy,
-             # wall time: initial intersection (and the weak-point check), the Gauss-Newton
-             # solution with the robust rounds, statistics and precisions
-             "seconds": {"intersection": clock[1] - clock[0], "solve": clock[2] - clock[1],
-                         "precision": time.perf_counter() - clock[2]}}
-    return AdjustmentResult(orientation, pts_out, point_sd, vx_all, vy_all, rejected, used,
-                            sigma0,
-                            it_total, converged, reason, stats)
+            point_sd = _enu_sd(cov, pts, self.used, sigma0)
+        return sd_x, point_sd
 
 
 def _leave_one_out(solver, x, pts, active, flagged, norm, iterations=5):
