@@ -26,7 +26,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from . import kernels
+from . import adjustment_kernels, kernels
 from .errors import InputError, SolverError
 from .geodesy import enu_basis, geodetic
 from .models import SensorModel, model_kind
@@ -303,7 +303,6 @@ class _Solver:
     def solve_step(self, x, pts, active, weights, used, lam=0.0, lin=None):
         """One Gauss-Newton / LM step: the point blocks eliminated (Schur complement), the
         reduced system solved by dense Cholesky, or sparse LU above ``DENSE_LIMIT``."""
-        from . import kernels
         if lin is None:
             lin = self.linearise(x, pts, active, weights)
         vx, vy, jo, jp, cols = lin
@@ -343,13 +342,12 @@ class _Solver:
                                   "priors)") from None
             dx = -scipy.linalg.cho_solve(cf, rhs, check_finite=False)
             factors = ("dense", cf, c, ca, order, starts, vinv)
-        dp = kernels.schur_back(c, ca, order, starts, vinv, gp, dx)
+        dp = adjustment_kernels.schur_back(c, ca, order, starts, vinv, gp, dx)
         return dx, dp, lin, factors
 
     def _reduced_system(self, x, joa, jpa, r, ca, pi, order, starts, gv, gg):
         """Reduced normal matrix (sparse, priors included) and right-hand side, from blocks of
         co-observed orientation groups accumulated point by point in a compiled kernel."""
-        from . import kernels
         lay = self.lay
         nc, n_groups = lay.nc, len(lay.group_names)
         inc = sp.csr_matrix((np.ones(pi.size), (pi, ca[:, 0] // nc)),
@@ -357,7 +355,7 @@ class _Solver:
         co = (inc.T @ inc).tocoo()
         table = np.full((n_groups, n_groups), -1, dtype=np.int64)
         table[co.row, co.col] = np.arange(co.nnz)
-        blocks, strip, rhs, vinv, gp, c = kernels.schur_reduce_blocks(
+        blocks, strip, rhs, vinv, gp, c = adjustment_kernels.schur_reduce_blocks(
             joa, jpa, r, ca, order, starts, gv, gg, lay.n, nc, lay.n_orient, table, co.nnz,
             numba.get_num_threads() if self.n_p > 2000 else 1)
         pw = 1.0 / lay.prior_sd ** 2
@@ -526,7 +524,7 @@ def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, heigh
         w = 1.0 / problem.meas_sigma[a]
         r = np.stack([vx[a], vy[a]], 1) * w[:, None]
         j = jp[a] * w[:, None, None]
-        v, g = kernels.point_normals(np.ascontiguousarray(j), np.ascontiguousarray(r),
+        v, g = adjustment_kernels.point_normals(np.ascontiguousarray(j), np.ascontiguousarray(r),
                                      np.ascontiguousarray(problem.meas_point[a]), len(pts))
         ok = unknown & (np.linalg.det(v) > 0) & np.isfinite(g).all(1)
         pts[ok] -= np.linalg.solve(v[ok], g[ok][..., None])[..., 0]
@@ -799,7 +797,7 @@ class _Run:
         else:
             # the band of S^-1 (Takahashi) and the low-rank calibration border
             sinv = np.zeros((0, 0))
-            zb = kernels.banded_inverse(fac["cb"], fac["band"])
+            zb = adjustment_kernels.banded_inverse(fac["cb"], fac["band"])
             g, scinv, pos = fac["g"], fac["scinv"], fac["pos"]
             diag = np.concatenate([zb[pos, fac["band"]] + np.einsum(
                 "ia,ab,ib->i", g[pos], scinv, g[pos]), np.diag(scinv)])
@@ -807,7 +805,7 @@ class _Run:
         sd_x = sigma0 * np.sqrt(np.clip(diag, 0, None))
         point_sd = None
         if self.opts.point_precision:
-            cov = kernels.point_covariance(c, ca, order, starts, vinv, sinv, *band_args)
+            cov = adjustment_kernels.point_covariance(c, ca, order, starts, vinv, sinv, *band_args)
             point_sd = _enu_sd(cov, pts, self.used, sigma0)
         return sd_x, point_sd
 
@@ -852,7 +850,7 @@ def _leave_one_out(solver, x, pts, active, flagged, norm, iterations=5):
         if it == iterations:
             break
         j = jp * w[:, None, None]
-        v, g = kernels.point_normals(np.ascontiguousarray(j), np.ascontiguousarray(r), m_vp,
+        v, g = adjustment_kernels.point_normals(np.ascontiguousarray(j), np.ascontiguousarray(r), m_vp,
                                      len(vp_point))
         if ctrl.size:
             v[ctrl] += wg
@@ -903,7 +901,7 @@ def _weak_points(solver, x, pts, active, used, limit=1e-8):
     _, _, _, jp, _ = solver.linearise(x, pts, active, np.ones(active.size), "point")
     a = np.flatnonzero(active)
     j = jp[a] / p.meas_sigma[a, None, None]
-    v, _ = kernels.point_normals(np.ascontiguousarray(j), np.zeros((0, 2)),
+    v, _ = adjustment_kernels.point_normals(np.ascontiguousarray(j), np.zeros((0, 2)),
                                  np.ascontiguousarray(p.meas_point[a]), len(pts))
     if solver.ctrl_idx.size:
         v[solver.ctrl_idx] += solver.wg

@@ -153,9 +153,9 @@ def patch_lut(view: View, local: Local, dem: Dem, centre_en, spacing: float, n: 
     centred at ``centre_en`` (east, north offsets from ``local``), on the DEM: exact every
     ``step`` nodes, bilinear in between (the map-to-image mapping of a patch is smooth; the
     interpolation error is below 0.005 px for the DEMs here). None off the DEM or the image."""
-    from . import kernels
+    from . import raster_kernels
     k = (np.arange(n) - (n - 1) / 2.0) * spacing
-    nodes = kernels.node_indices(n, step)
+    nodes = raster_kernels.node_indices(n, step)
     ee, nn = np.meshgrid(centre_en[0] + k[nodes], centre_en[1] - k[nodes])
     pts = ground_nodes(local, dem, ee, nn).reshape(-1, 3)
     if not np.isfinite(pts).all():
@@ -164,7 +164,7 @@ def patch_lut(view: View, local: Local, dem: Dem, centre_en, spacing: float, n: 
     if not pr.valid.all():
         return None
     vals = np.stack([pr.line, pr.column]).reshape(2, nodes.size, nodes.size)
-    lut = kernels.bilinear_nodes(nodes, nodes, vals, n, n)
+    lut = raster_kernels.bilinear_nodes(nodes, nodes, vals, n, n)
     line, col = lut[0], lut[1]
     if not view.model.scene.image.contains(line, col, margin=2.0).all():
         return None

@@ -215,13 +215,13 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
     the map and quadratic in height. The interpolation is checked against the exact solution
     at ``checks`` random pixels (and the tile's corners); above ``tolerance_px`` the tile is
     computed exactly (:func:`geocode_tile`) and the returned error is 0."""
-    from . import kernels
+    from . import raster_kernels
     if step is None:
         step = node_step(model, grid)    # height above the ellipsoid: conservative
     if min(tile.rows, tile.cols) < 2 * step:
         line, col, _ = geocode_tile(model, grid, tile, dem)
         return line, col, 0.0
-    nr, nc = kernels.node_indices(tile.rows, step), kernels.node_indices(tile.cols, step)
+    nr, nc = raster_kernels.node_indices(tile.rows, step), raster_kernels.node_indices(tile.cols, step)
     rr, cc = np.meshgrid(tile.row0 + nr, tile.col0 + nc, indexing="ij")
     x, y = pixel_centres(grid.transform, rr.ravel(), cc.ravel())
     lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
@@ -309,11 +309,11 @@ def ground_points(grid: OutputGrid, tile: Tile, dem: Dem, step: int = 16):
     ellipsoid normal (3,) and the ellipsoid normals (rows, cols, 3): the ellipsoid point and
     normal bilinear from nodes every ``step`` pixels (exact at the nodes, micrometres between
     them), plus the DEM height along the normal (P = P0 + h n for geodetic coordinates)."""
-    from . import kernels
+    from . import raster_kernels
     rows, cols = tile.rows, tile.cols
     if min(rows, cols) < 2:
         step = 1
-    nr, nc = kernels.node_indices(rows, step), kernels.node_indices(cols, step)
+    nr, nc = raster_kernels.node_indices(rows, step), raster_kernels.node_indices(cols, step)
     rr, cc = np.meshgrid(tile.row0 + nr, tile.col0 + nc, indexing="ij")
     x, y = pixel_centres(grid.transform, rr.ravel(), cc.ravel())
     lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
@@ -326,7 +326,7 @@ def ground_points(grid: OutputGrid, tile: Tile, dem: Dem, step: int = 16):
     if nr.size < 2 or nc.size < 2:
         out = vals
     else:
-        out = kernels.bilinear_nodes(nr, nc, vals, rows, cols)
+        out = raster_kernels.bilinear_nodes(nr, nc, vals, rows, cols)
     h = dem.sample_index(out[6], out[7])
     ecef = np.moveaxis(out[0:3] + h[None] * out[3:6], 0, -1)
     return ecef, n.mean(0), np.moveaxis(out[3:6], 0, -1)
@@ -336,7 +336,7 @@ def layover_shadow_mask(model, grid, x, y, h, ecef, t, inside, dem: Dem, reach_m
     """Per pixel 0 (visible), 1 (layover), 2 (shadow), 3 (both); NaN outside. The terrain is
     marched along the horizontal line of sight on a local map-aligned DEM (the output CRS,
     map axes taken as east/north), flat-earth within ``reach_m``."""
-    from . import kernels
+    from . import raster_kernels
     from .geodesy import enu_basis, geodetic
     from rasterio.transform import from_origin
     out = np.full(x.size, np.nan, dtype=np.float32)
@@ -362,7 +362,7 @@ def layover_shadow_mask(model, grid, x, y, h, ecef, t, inside, dem: Dem, reach_m
     lx, ly = pixel_centres(ltr, rr.ravel(), cc.ravel())
     lon, lat = transform_xy(lx, ly, grid.crs, "EPSG:4326")
     local = np.ascontiguousarray(dem.sample_geodetic(lon, lat).reshape(nr, nc))
-    out[k] = kernels.layover_shadow(local, x0, y1, res, x.ravel()[k].astype(float),
+    out[k] = raster_kernels.layover_shadow(local, x0, y1, res, x.ravel()[k].astype(float),
                                     y.ravel()[k].astype(float), h.ravel()[k].astype(float),
                                     np.ascontiguousarray(s_enu), ux, uy, tan_el, hmax,
                                     res / 2, reach)

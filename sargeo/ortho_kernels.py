@@ -12,7 +12,8 @@ import numpy as np
 
 from . import _kernel_cache  # noqa: F401 - the kernel cache, before any kernel
 
-from .kernels import _sized, bilinear_at, node_cells
+from .kernels import _sized
+from .raster_kernels import bilinear_at, node_cells
 
 
 @_sized(lambda node_r, node_c, nodes, *a: a[-2] * a[-1])
@@ -22,7 +23,7 @@ def interpolated_lut(node_r, node_c, nodes, dem, geoid_offset_m, h0, h1, h2, lin
     a DEM height. ``nodes`` (8, nr, nc) holds at the node pixels (rows ``node_r``, columns
     ``node_c``): the DEM's pixel-centre (column, row) index, then line and column at the
     heights h0, h1, h2 (3 + 3 layers). Per pixel: bilinear in the nodes, the DEM height
-    bilinear at the interpolated DEM index (as :func:`sargeo.kernels.bilinear_sample`), and
+    bilinear at the interpolated DEM index (as :func:`sargeo.raster_kernels.bilinear_sample`), and
     the quadratic in height through the three levels."""
     nr = node_r.size
     out_l = np.empty((rows, cols))

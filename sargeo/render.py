@@ -85,16 +85,16 @@ def area_ratio_of_pixels(model, p, ok, rows, cols, line0, col0) -> np.ndarray:
 def _ground_block(model, dem, origin, l0, rows, c0, cols, step, tol_px, rng):
     """Ground points (rows*cols, 3) and converged mask of a pixel block, by node
     interpolation checked against the exact intersection (to ``tol_px`` pixels)."""
-    from . import kernels
+    from . import raster_kernels
     ll, cc = np.meshgrid(l0 + np.arange(rows, dtype=float), c0 + np.arange(cols, dtype=float),
                          indexing="ij")
     ll, cc = ll.ravel(), cc.ravel()
     if step > 1 and rows > step and cols > step:
-        nr, nc = kernels.node_indices(rows, step), kernels.node_indices(cols, step)
+        nr, nc = raster_kernels.node_indices(rows, step), raster_kernels.node_indices(cols, step)
         nl, ncc = np.meshgrid(l0 + nr.astype(float), c0 + nc.astype(float), indexing="ij")
         g = image_to_ground(model, nl.ravel(), ncc.ravel(), dem=dem)
         vals = (g.ecef - origin).T.reshape(3, nr.size, nc.size)
-        out = kernels.bilinear_nodes(nr, nc, vals, rows, cols).reshape(3, -1)
+        out = raster_kernels.bilinear_nodes(nr, nc, vals, rows, cols).reshape(3, -1)
         p = out.T + origin
         ok = np.isfinite(p[:, 0])
         # check pixels (not on the last row or column: their neighbours give the local

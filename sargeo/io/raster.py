@@ -62,11 +62,11 @@ class Dem:
 
     def sample_index(self, c, r) -> np.ndarray:
         """Bilinear height at pixel-centre based (column, row) indices; NaN outside."""
-        from .. import kernels
+        from .. import raster_kernels
         c = np.ascontiguousarray(np.asarray(c, dtype=float))
         r = np.ascontiguousarray(np.asarray(r, dtype=float))
         c, r = np.broadcast_arrays(c, r)
-        h = kernels.bilinear_sample(self.heights_m, np.ascontiguousarray(c),
+        h = raster_kernels.bilinear_sample(self.heights_m, np.ascontiguousarray(c),
                                     np.ascontiguousarray(r))
         return h + self.geoid_offset_m
 
