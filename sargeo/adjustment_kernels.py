@@ -272,8 +272,9 @@ def banded_inverse(cb, band):
 @nb.njit(cache=True, nogil=True)
 def bordered_inverse_entry(ci, cj, n_orient, pos, zb, band, g, scinv):
     """Entry (ci, cj) of the inverse of the bordered matrix [[A, B], [B^T, C]] from the band
-    of A^-1 (``zb`` as :func:`banded_inverse` returns it, A's rows reordered by ``pos``), G = A^-1 B (reordered rows) and the
-    inverse Schur complement ``scinv``: A^-1 + G Sc^-1 G^T, -G Sc^-1 and Sc^-1. Orientation
+    of A^-1 (``zb`` as :func:`banded_inverse` returns it, A's rows reordered by ``pos``),
+    G = A^-1 B (reordered rows) and the inverse Schur complement ``scinv``:
+    A^-1 + G Sc^-1 G^T, -G Sc^-1 and Sc^-1. Orientation
     pairs outside the band (never co-observed) come back as the low-rank part only."""
     ncal = scinv.shape[0]
     if ci >= n_orient and cj >= n_orient:

@@ -69,9 +69,9 @@ class Propagation:
         return 0.5 * SPEED_OF_LIGHT * sum(self.range_delays_s.values())
 
 
-def _polynomial_mean(doc: XmlDoc, node, lo: float, hi: float, name: str) -> float:
-    """The mean over [lo, hi] of a GEOREF ``coefficient exponent=k`` polynomial in
-    ``tau - referencePoint``; a variation above 1 mm of range is logged."""
+def _exponent_poly(doc: XmlDoc, node, name: str):
+    """(referencePoint, coefficients) of a DLR polynomial: ``coefficient exponent=k``
+    elements in powers of ``tau - referencePoint``."""
     ref = doc.float("referencePoint", node)
     coef = {}
     for c in node.findall("coefficient"):
@@ -85,6 +85,13 @@ def _polynomial_mean(doc: XmlDoc, node, lo: float, hi: float, name: str) -> floa
     c = np.zeros(max(coef) + 1)
     for k, v in coef.items():
         c[k] = v
+    return ref, c
+
+
+def _polynomial_mean(doc: XmlDoc, node, lo: float, hi: float, name: str) -> float:
+    """The mean over [lo, hi] of a GEOREF polynomial; a variation above 1 mm of range is
+    logged."""
+    ref, c = _exponent_poly(doc, node, name)
     tau = np.linspace(lo, hi, 101) - ref
     vals = np.polynomial.polynomial.polyval(tau, c)
     if 0.5 * SPEED_OF_LIGHT * np.ptp(vals) > 1e-3:
@@ -187,15 +194,7 @@ def _mgd_record(doc: XmlDoc, tau0: float, tau1: float) -> GroundRangeRecord:
     node = doc.root.find(base)
     if node is None:
         raise InputError(doc.path, base, "this element (MGD ground-range conversion)")
-    ref = doc.float("referencePoint", node)
-    coef = {}
-    for c in node.findall("coefficient"):
-        coef[int(c.get("exponent"))] = float(c.text)
-    if not coef:
-        raise InputError(doc.path, f"{base}/coefficient", "at least one coefficient")
-    c = np.zeros(max(coef) + 1)
-    for k, v in coef.items():
-        c[k] = v
+    ref, c = _exponent_poly(doc, node, base)
     # ground range = sum c_k (tau - ref)^k with tau = 2 r / c: coefficients in (r - r_ref)
     srgr = c * (2.0 / SPEED_OF_LIGHT) ** np.arange(c.size)
     sr0 = 0.5 * SPEED_OF_LIGHT * ref
