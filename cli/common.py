@@ -252,13 +252,13 @@ def _hms(s: float) -> str:
         f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s"
 
 
-def add_dem_args(p, required: bool = True, group=None, what: str = "the scenes"):
+def add_dem_args(p, required: bool = True, group=None, what: str = "the scenes need"):
     """--dem (repeatable: files, VRTs, folders of tiles, quoted glob patterns), --geoid and
     --geoid-offset-m."""
     (group or p).add_argument(
         "--dem", action="append", required=required, metavar="DEM",
         help="DEM: a GeoTIFF or VRT in any CRS, or tiles (repeat --dem, or give a folder or a "
-             f"quoted glob pattern); only the window {what} need is read. Heights are "
+             f"quoted glob pattern); only the window {what} is read. Heights are "
              "ellipsoidal unless --geoid")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--geoid", metavar="GEOID",

@@ -28,7 +28,7 @@ from .common import (Progress, add_crs_arg, add_dem_args, add_model_args,
 
 def add_arguments(p):
     p.add_argument("scenes", nargs="+", metavar="SCENE", help="scene files or folders")
-    add_dem_args(p, what="the scenes")
+    add_dem_args(p, what="the scenes need")
     p.add_argument("--out", required=True, help="measurements CSV for sargeo adjust")
     p.add_argument("--spacing", type=positive_float, default=150.0,
                    help="candidate grid spacing on the ground (m, default 150)")

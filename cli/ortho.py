@@ -38,7 +38,7 @@ def add_arguments(p):
     p.add_argument("scenes", metavar="SCENE", nargs="+",
                    help="scene metadata: sargeo-scene/1 JSON, Sentinel-1 annotation XML, "
                    "TerraSAR-X product XML, or a folder of them")
-    add_dem_args(p, what="the scenes")
+    add_dem_args(p, what="the scenes need")
     out = p.add_mutually_exclusive_group(required=True)
     out.add_argument("--out", help="output COG (one SCENE)")
     out.add_argument("--out-dir", metavar="DIR",

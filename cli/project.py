@@ -20,13 +20,14 @@ from .common import (add_crs_arg, add_dem_args, add_model_args, dem_spec, finite
 
 def add_arguments(p):
     p.add_argument("scene", metavar="SCENE",
-                   help="sargeo-scene/1 JSON, Sentinel-1 annotation or TerraSAR-X product XML")
+                   help="sargeo-scene/1 JSON, Sentinel-1 annotation, TerraSAR-X product XML, "
+                   "or a SICD (NITF or XML)")
     p.add_argument("--to", required=True, choices=["image", "ground"])
     p.add_argument("--points", required=True, help="input CSV")
     p.add_argument("--out", required=True, help="output CSV")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--height", type=finite_float, help="ellipsoidal height (m) for --to ground")
-    add_dem_args(p, required=False, group=g, what="the image")
+    add_dem_args(p, required=False, group=g, what="the image needs")
     add_crs_arg(p)
     add_model_args(p)
 
