@@ -55,7 +55,7 @@ def _positive(name, v):
         raise InputError(name, "value", "a positive number", got=v)
 
 
-def _views(files, args, dem):
+def _views(files, scenes, args, dem):
     """Scenes with a readable image and DEM cover, as matcher views; warnings for the rest."""
     from sargeo.errors import InputError
     from sargeo.match import ImageSource, View
@@ -63,8 +63,7 @@ def _views(files, args, dem):
     from sargeo.ortho import footprint
     orientation = load_orientation(args.orientation)
     views, skipped = [], []
-    for f in files:
-        scene = load_scene(f)
+    for f, scene in zip(files, scenes):
         if scene.raster is None:
             skipped.append(f"{f}: no 'raster' (image) in the scene")
             continue
@@ -95,12 +94,12 @@ def _views(files, args, dem):
     return views, skipped
 
 
-def _read_dem(args, files):
+def _read_dem(args, scenes):
     """The DEM over the window of every scene's footprint (POS geometry, 0.01 deg margin)."""
     from sargeo.models import make_model
     from sargeo.ortho import dem_window
     from .common import dem_spec
-    models = [make_model(load_scene(f), args.model) for f in files]
+    models = [make_model(sc, args.model) for sc in scenes]
     return dem_spec(args, dem_window(models, margin_deg=0.01)).read()
 
 
@@ -120,8 +119,9 @@ def run(args) -> int:
     files = scene_files(args.scenes)
     if not files:
         raise InputError("SCENES", "(arguments)", "at least one scene file")
-    dem = _read_dem(args, files)
-    views, skipped = _views(files, args, dem)
+    scenes = [load_scene(f) for f in files]
+    dem = _read_dem(args, scenes)
+    views, skipped = _views(files, scenes, args, dem)
     for s in skipped:
         log.warning("not matched: %s", s)
     ids = [v.id for v in views]
