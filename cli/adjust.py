@@ -19,9 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import (add_crs_arg, add_prior_args, finite_or_null, load_scene, log, positive_float,
-                     priors_from,
-                     scene_files)
+from .common import (add_crs_arg, add_prior_args, finite_or_null, load_scene, log,
+                     positive_float, priors_from, refuse_sicd, scene_files)
 
 
 def add_arguments(p):
@@ -79,6 +78,7 @@ def run(args) -> int:
     if not files:
         raise InputError("SCENES", "(arguments)", "at least one scene file")
     scenes = [load_scene(f) for f in files]
+    refuse_sicd(scenes, "adjust")
     known = read_ground_points(args.points)
     meas = read_measurements(args.measurements)
     control = _control_ids(args)

@@ -19,6 +19,16 @@ def load_scene(path):
     return read_scene(path, **SCENE_OPTIONS)
 
 
+def refuse_sicd(scenes, command: str):
+    """InputError for a SICD scene in a command that needs the time/range scene model."""
+    from sargeo.errors import InputError
+    for sc in scenes:
+        if sc.sicd is not None:
+            raise InputError(sc.source or sc.id, "(file)", f"a scene `sargeo {command}` takes: "
+                             "SICD products are read by `sargeo project` and `sargeo ortho` "
+                             "so far")
+
+
 def scene_files(items):
     """Scene files from arguments that are files or folders (their *.json and *.xml)."""
     out = []

@@ -20,10 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import (Progress, add_crs_arg, add_dem_args, add_model_args,
-                     finite_or_null,
-                     load_orientation, positive_float,
-                     load_scene, log, scene_files)
+from .common import (Progress, add_crs_arg, add_dem_args, add_model_args, finite_or_null,
+                     load_orientation, load_scene, log, positive_float, refuse_sicd,
+                     scene_files)
 
 
 def add_arguments(p):
@@ -120,6 +119,7 @@ def run(args) -> int:
     if not files:
         raise InputError("SCENES", "(arguments)", "at least one scene file")
     scenes = [load_scene(f) for f in files]
+    refuse_sicd(scenes, "match")
     dem = _read_dem(args, scenes)
     views, skipped = _views(files, scenes, args, dem)
     for s in skipped:

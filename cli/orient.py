@@ -14,7 +14,8 @@ import math
 
 import numpy as np
 
-from .common import add_crs_arg, add_prior_args, load_scene, log, priors_from
+from .common import (add_crs_arg, add_prior_args, load_scene, log, priors_from,
+                     refuse_sicd)
 
 
 def add_arguments(p):
@@ -50,6 +51,7 @@ def run(args) -> int:
             raise InputError("--models", "model", "ids among " + ", ".join(MODELS), got=m)
     crs = parse_crs(args.crs)
     scene = load_scene(args.scene)
+    refuse_sicd([scene], "orient")
     pts = read_ground_points(args.points)
     meas = read_measurements(args.measurements).for_scene(scene.id)
     index = {pid: k for k, pid in enumerate(pts.ids)}

@@ -6,8 +6,9 @@ mosaic.
                [--workers N | --scheduler ADDRESS] [--resume] [--feather-px F] [--balance]
                [--layers source] [options]
 
-SCENE is a sargeo-scene/1 JSON, a Sentinel-1 annotation XML or a TerraSAR-X product XML, or
-a folder of them (its *.json and *.xml); the image is the scene's "raster" unless --raster.
+SCENE is a sargeo-scene/1 JSON, a Sentinel-1 annotation XML, a TerraSAR-X product XML or a
+SICD NITF, or a folder of them (its *.json and *.xml); the image is the scene's "raster"
+(for a SICD NITF the file itself) unless --raster.
 DEM heights are taken as ellipsoidal (WGS84); give --geoid egm96 (or a geoid grid file) for a
 DEM of orthometric heights such as SRTM or Copernicus DEM. Every output is a Cloud Optimized
 GeoTIFF: tiled, overviews inside, float32 (complex64 for SLC input unless --amplitude) with
@@ -27,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import (Progress, add_dem_args, add_model_args, dem_spec, check_free_space, check_orientation_covers,
-                     check_output_file,
-                     check_writable_folder, finite_float, load_orientation, load_scene, log,
+from .common import (Progress, add_dem_args, add_model_args, check_free_space,
+                     check_orientation_covers, check_output_file, check_writable_folder,
+                     dem_spec, finite_float, load_orientation, load_scene, log,
                      non_negative_float, non_negative_int, positive_float, positive_int,
                      scene_files)
 
@@ -37,7 +38,7 @@ from .common import (Progress, add_dem_args, add_model_args, dem_spec, check_fre
 def add_arguments(p):
     p.add_argument("scenes", metavar="SCENE", nargs="+",
                    help="scene metadata: sargeo-scene/1 JSON, Sentinel-1 annotation XML, "
-                   "TerraSAR-X product XML, or a folder of them")
+                   "TerraSAR-X product XML, SICD NITF, or a folder of them")
     add_dem_args(p, what="the scenes need")
     out = p.add_mutually_exclusive_group(required=True)
     out.add_argument("--out", help="output COG (one SCENE)")
@@ -218,6 +219,10 @@ def _run(args, paths, options, mosaic_layers, remote) -> int:
             log.warning("%s: the DEM covers %.1f %% of the image; the rest is nodata",
                         m.scene.id, 100 * cov.fraction)
     if args.radiometry != "dn":
+        for m in models:
+            if m.scene.sicd is not None:
+                raise InputError(m.scene.source, "--radiometry", "dn for a SICD (its "
+                                 "radiometric polynomials are not applied yet)")
         for m in models:
             if m.scene.calibration is None:
                 log.warning("%s has no calibration: %s computed from |DN|^2 as beta0 "

@@ -10,8 +10,6 @@ A point without a solution keeps its row with empty values; the command warns wi
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from .common import (add_crs_arg, add_dem_args, add_model_args, dem_spec, finite_float,
@@ -42,9 +40,6 @@ def run(args) -> int:
                          coordinate_decimals)
     crs = parse_crs(args.crs)
     check_output_file(args.out)
-    from sargeo import sicd
-    if sicd.is_sicd(args.scene):
-        return _run_sicd(args, crs)
     scene = load_scene(args.scene)
     orientation = load_orientation(args.orientation)
     check_orientation_covers(orientation, [scene], args.orientation, args.allow_uncorrected)
@@ -113,54 +108,3 @@ def _likely_cause(xyz, crs, model) -> str:
     return (f": the points are far from the scene (near lon {c_lon:.3f}, lat {c_lat:.3f}); "
             "check --crs and the x/y columns")
 
-
-def _run_sicd(args, crs) -> int:
-    """``project`` of a SICD: the standard's own projection (sargeo.sicd); azimuth_time is the
-    pixel's centre-of-aperture time, slant_range_m its range at that time."""
-    from sargeo.errors import InputError
-    from sargeo.geodesy import from_ecef, to_ecef
-    from sargeo.io.points_csv import read_ground_points, read_measurements, write_csv
-    from sargeo.sicd import read_sicd
-
-    from .common import IMAGE_DECIMALS, coordinate_decimals
-    if args.orientation:
-        raise InputError(args.orientation, "--orientation", "no orientation for a SICD (its "
-                         "projection is the product's own)")
-    g = read_sicd(args.scene)
-    if args.to == "image":
-        pts = read_ground_points(args.points)
-        ecef = to_ecef(pts.xyz[:, 0], pts.xyz[:, 1], pts.xyz[:, 2], crs)
-        row, col, ok = g.ground_to_image(ecef)
-        t, _, _, r, _ = g.rrdot(*g.image_coordinates(row, col))
-        write_csv(args.out, ["id", "line", "column", "azimuth_time", "slant_range_m"],
-                  list(zip(pts.ids, row, col, g.utc(t), r)),
-                  {**IMAGE_DECIMALS, "slant_range_m": 4})
-        if np.sum(~ok):
-            log.warning("%d of %d points have no image position", np.sum(~ok), len(pts.ids))
-        outside = ok & ~g.contains(row, col)
-        if np.sum(outside):
-            log.warning("%d points project outside the image extent", np.sum(outside))
-        if not ok.any():
-            log.error("no point has an image position: check --crs and the x/y columns")
-            return 1
-        return 0
-    if args.height is None and args.dem is None:
-        raise InputError("--to ground", "--height/--dem", "one of --height H or --dem DEM")
-    meas = read_measurements(args.points).for_scene(Path(args.scene).stem)
-    if not meas.point_ids:
-        raise InputError(args.points, "scene_id", f"rows of scene '{Path(args.scene).stem}'")
-    if args.dem:
-        p = g.image_to_dem(meas.line, meas.column, dem_spec(args).read())
-    else:
-        p = g.image_to_ground(meas.line, meas.column, args.height)
-    x, y, z = from_ecef(p, crs)
-    write_csv(args.out, ["id", "x", "y", "z"], list(zip(meas.point_ids, x, y, z)),
-              coordinate_decimals(crs))
-    bad = ~np.isfinite(p[:, 0])
-    if bad.any():
-        log.warning("%d of %d points have no ground solution", bad.sum(), bad.size)
-    if bad.all():
-        log.error("no point has a ground solution: are the lines and columns of this image, "
-                  "and does %s reach the ground?", "the DEM" if args.dem else "--height")
-        return 1
-    return 0

@@ -347,4 +347,10 @@ def make_model(scene: Scene, model: str = "rcd", orientation=None) -> SensorMode
     """A :class:`SensorModel` of ``scene`` with the correction ``orientation`` gives it."""
     kind = model_kind(model)
     correction = orientation.for_scene(scene) if orientation is not None else None
+    if scene.sicd is not None:
+        if orientation is not None and orientation.group_of(scene.id) is not None:
+            raise InputError(scene.source or scene.id, "orientation",
+                             "no orientation for a SICD scene (its projection is the product's)")
+        from .sicd import make_sicd_model
+        return make_sicd_model(scene)
     return SensorModel(scene, kind, correction)

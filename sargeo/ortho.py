@@ -604,7 +604,38 @@ def open_source(raster_path, scene):
         src.close()
         raise InputError(raster_path, "size", f"{im.lines} lines x {im.columns} columns as "
                          "the scene says", got=f"{src.height} x {src.width}")
+    if src.count == 2 and [src.tags(b).get("NITF_ISUBCAT") for b in (1, 2)] == ["I", "Q"]:
+        return _IQSource(src)
     return src
+
+
+class _IQSource:
+    """A complex image stored as two bands, in-phase and quadrature (a SICD NITF), read as
+    one complex64 band."""
+
+    count = 1
+    dtypes = ("complex64",)
+    descriptions = (None,)
+
+    def __init__(self, ds):
+        self._ds = ds
+        self.height, self.width = ds.height, ds.width
+
+    def read(self, bands=None, **kw):
+        if kw.get("out_shape") is not None:
+            kw["out_shape"] = (2,) + tuple(kw["out_shape"])[-2:]
+        iq = self._ds.read([1, 2], **kw).astype(np.float32)
+        out = (iq[0] + 1j * iq[1]).astype(np.complex64)
+        return out[None] if bands is None or not np.isscalar(bands) else out
+
+    def close(self):
+        self._ds.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 @dataclass(frozen=True)

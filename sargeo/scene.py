@@ -405,6 +405,9 @@ class Scene:
     #: radiometric calibration (:class:`sargeo.radiometry.Calibration`), None for digital
     #: numbers
     calibration: Optional[object] = field(default=None, compare=False)
+    #: the SICD projection geometry (:class:`sargeo.sicd.SicdGeometry`) of a SICD scene,
+    #: whose projection replaces the time/range grid's
+    sicd: Optional[object] = field(default=None, compare=False)
 
     def utc(self, times_s) -> list:
         """ISO 8601 UTC strings (nanoseconds) of times in seconds after the epoch; '' for

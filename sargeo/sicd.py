@@ -72,6 +72,8 @@ class SicdGeometry:
     arp: np.ndarray                # (3, k) coefficients in t
     look: float                    # +1 left, -1 right
     collect_start: str = ""        # ISO 8601 UTC of t = 0 (Timeline.CollectStart)
+    wavelength_m: float = 0.03     # centre wavelength (RadarCollection)
+    raster: Optional[str] = None   # the NITF itself (its I/Q image), None for an XML
     polar_ang: Optional[np.ndarray] = None
     ksf: Optional[np.ndarray] = None
     time_ca: Optional[np.ndarray] = None
@@ -313,7 +315,14 @@ def read_sicd(path) -> SicdGeometry:
         raise InputError(src, "Grid.Type", "RGAZIM, RGZERO, PLANE, XRGYCR or XCTYAT", got=gtype)
     row = _need(src, grid.Row, "Grid.Row")
     col = _need(src, grid.Col, "Grid.Col")
+    wavelength = 0.03
+    rc = m.RadarCollection
+    if rc is not None and rc.TxFrequency is not None and rc.TxFrequency.Min:
+        f0 = 0.5 * (float(rc.TxFrequency.Min) + float(rc.TxFrequency.Max))
+        wavelength = 299792458.0 / f0
+    raster = src if not src.lower().endswith(".xml") else None
     return SicdGeometry(
+        wavelength_m=wavelength, raster=raster,
         source=src, rows=int(im.NumRows), cols=int(im.NumCols),
         first_row=int(im.FirstRow or 0), first_col=int(im.FirstCol or 0),
         scp_pixel=np.asarray(_need(src, im.SCPPixel, "ImageData.SCPPixel").get_array(), float),
@@ -330,3 +339,69 @@ def read_sicd(path) -> SicdGeometry:
         collect_start=str(np.datetime64(_need(src, m.Timeline.CollectStart if m.Timeline else
                                               None, "Timeline.CollectStart"), "ns")) + "Z",
         **kw)
+
+
+# -- the scene model: a SICD behind sargeo's SensorModel -----------------------------------------
+
+def to_scene(g: SicdGeometry):
+    """A :class:`sargeo.scene.Scene` carrying ``g``: the trajectory is the ARP polynomial
+    sampled every 0.25 s (for the sensor position of incidence, layover and shadow), the grid
+    has the file's rows as lines and columns as columns; the projection itself is
+    :class:`SicdModel`'s. The grid's time and range axes are representative only (the mid
+    time and the SCP range), as the SICD grid is not a time-per-line grid."""
+    from .scene import Doppler, ImageGrid, Radar, Scene, Trajectory
+    rr = np.array([0.0, 0.0, g.rows - 1.0, g.rows - 1.0, 0.5 * (g.rows - 1)])
+    cc = np.array([0.0, g.cols - 1.0, 0.0, g.cols - 1.0, 0.5 * (g.cols - 1)])
+    t, _, _, r, _ = g.rrdot(*g.image_coordinates(rr, cc))
+    t0, t1 = float(t.min()), float(t.max())
+    ts = np.arange(t0 - 2.0, t1 + 2.25, 0.25)
+    pos, vel = g.arp_at(ts)
+    dt = max((t1 - t0) / max(g.rows - 1, 1), 1e-9)
+    image = ImageGrid(lines=g.rows, columns=g.cols, first_line_time_s=t0, line_interval_s=dt,
+                      near_range_m=float(r[4]) - 0.5 * (g.cols - 1) * g.row_ss,
+                      range_pixel_m=g.row_ss, azimuth_pixel_m=g.col_ss)
+    return Scene(id=Path(g.source).stem, sensor="SICD", epoch=g.collect_start,
+                 radar=Radar(g.wavelength_m, "left" if g.look > 0 else "right"), image=image,
+                 doppler=Doppler.zero(), trajectory=Trajectory(ts, pos, vel), raster=g.raster,
+                 source=g.source, sicd=g)
+
+
+def read_scene(path):
+    """The :class:`sargeo.scene.Scene` of a SICD NITF or XML (see :func:`to_scene`)."""
+    return to_scene(read_sicd(path))
+
+
+def make_sicd_model(scene):
+    """The model of a SICD scene (what :func:`sargeo.models.make_model` returns for it)."""
+    from .models import SensorModel
+
+    class SicdModel(SensorModel):
+        """The SICD projection behind the SensorModel protocol: ground -> image and the
+        image's times and ranges come from the standard's projection; the sampled ARP
+        trajectory gives sensor states."""
+
+        def __init__(self, sc):
+            super().__init__(sc, "rd")
+            self.sicd = sc.sicd
+
+        def ground_to_image(self, ecef, burst=None, **solver):
+            from .models import ImageProjection
+            pts = np.atleast_2d(np.asarray(ecef, float))
+            row, col, ok = self.sicd.ground_to_image(pts)
+            t, _, _, r, _ = self.sicd.rrdot(*self.sicd.image_coordinates(row, col))
+            status = np.where(ok, 0, 2)
+            return ImageProjection(row, col, np.where(ok, t, np.nan), np.where(ok, r, np.nan),
+                                   np.full(row.shape, -1), status, np.ones(row.shape, int))
+
+        def image_times(self, line, column):
+            t, _, _, r, _ = self.sicd.rrdot(*self.sicd.image_coordinates(
+                np.atleast_1d(line), np.atleast_1d(column)))
+            return t, t, r
+
+        def image_coordinates(self, t, r, ok=None, burst=None):
+            raise NotImplementedError("a SICD grid has no time/range image coordinates")
+
+        def residuals(self, *a, **k):
+            raise NotImplementedError("the adjuster does not take SICD scenes yet")
+
+    return SicdModel(scene)

@@ -108,9 +108,57 @@ def test_unsupported_image_formation_is_named(tmp_path, capsys):
     assert "ImageFormation.ImageFormAlgo" in _cli_error(tmp_path, capsys, f)
 
 
-def test_other_commands_say_sicd_is_for_project(tmp_path, capsys):
+def test_ortho_of_a_sicd_is_the_sicd_projection(tmp_path, capsys):
+    """The RCM chip orthorectified on a flat DEM (I/Q bands read as complex): the LUT of every
+    output pixel equals sarpy's ground -> image of the pixel centre within 0.01 px, and the
+    nearest-neighbour amplitude is |I + jQ| of that source pixel."""
+    import rasterio
+    from rasterio.transform import from_origin
+    from sarpy.geometry import point_projection as pp
+    from sargeo.geodesy import geodetic_to_ecef, transform_xy
+    from sargeo.io.raster import pixel_centres
     f = next(f for f in FILES if f.endswith("sicd_50x50.nitf"))
-    code = main(["ortho", f, "--dem", str(tmp_path / "none.tif"), "--out",
-                 str(tmp_path / "o.tif")])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and "SICD" in err[-1]
+    g = sicd.read_sicd(f)
+    lon, lat, _ = from_ecef(g.image_to_ground([25.0], [25.0], 50.0))
+    step, n = 0.0005, 140
+    x0, y1 = lon[0] - 0.035, lat[0] + 0.035
+    dem = tmp_path / "flat.tif"
+    with rasterio.open(dem, "w", driver="GTiff", width=n, height=n, count=1, dtype="float32",
+                       crs="EPSG:4326", transform=from_origin(x0, y1, step, step)) as ds:
+        ds.write(np.full((1, n, n), 50.0, np.float32))
+    out = tmp_path / "o.tif"
+    code = main(["ortho", f, "--dem", str(dem), "--out", str(out), "--resolution", "2",
+                 "--layers", "lut", "--amplitude", "--resampling", "nearest"])
+    assert code == 0, capsys.readouterr().err
+    with rasterio.open(out) as ds:
+        a = ds.read()
+        tr, crs = ds.transform, ds.crs
+    ok = np.isfinite(a[1]) & np.isfinite(a[2])
+    assert ok.sum() > 1000
+    rr, cc = np.nonzero(ok)
+    x, y = pixel_centres(tr, rr, cc)
+    lo, la = transform_xy(x, y, crs.to_wkt(), "EPSG:4326")
+    ecef = geodetic_to_ecef(np.radians(la), np.radians(lo), np.full(lo.shape, 50.0))
+    ref = pp.ground_to_image(ecef, _sarpy_meta(f), tolerance=1e-8, max_iterations=50)[0]
+    assert np.max(np.abs(a[1][ok] - ref[:, 0])) < 0.01
+    assert np.max(np.abs(a[2][ok] - ref[:, 1])) < 0.01
+    with rasterio.open(f) as ds:
+        z = ds.read(1).astype(float) + 1j * ds.read(2).astype(float)
+    li, ci = np.rint(a[1][ok]).astype(int), np.rint(a[2][ok]).astype(int)
+    assert np.allclose(a[0][ok], np.abs(z[li, ci]), rtol=1e-5, atol=1e-6)
+
+
+def test_commands_that_need_the_time_grid_refuse_a_sicd(tmp_path, capsys):
+    f = next(f for f in FILES if f.endswith("sicd_50x50.nitf"))
+    pts = tmp_path / "p.csv"
+    pts.write_text("id,x,y,z\nA,-73.58,45.29,0\n")
+    meas = tmp_path / "m.csv"
+    meas.write_text("point_id,scene_id,line,column\nA,sicd_50x50,1,1\n")
+    for argv in (["adjust", f, "--measurements", str(meas), "--points", str(pts), "--control",
+                  "A", "--out", str(tmp_path / "o.json"), "--report", str(tmp_path / "r.json"),
+                  "--points-out", str(tmp_path / "a.csv")],
+                 ["orient", f, "--points", str(pts), "--measurements", str(meas), "--json",
+                  str(tmp_path / "j.json")]):
+        code = main(argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and "SICD" in err[-1] and len(err) == 1, err

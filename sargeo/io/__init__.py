@@ -18,8 +18,7 @@ def read_scene(path, propagation: bool = True):
         return sentinel1.read_scene(p)
     if terrasar.is_product(p):
         return terrasar.read_scene(p, propagation)
-    from ..sicd import is_sicd
-    if is_sicd(p):
-        raise InputError(path, "(file)", "a scene this command reads: SICD products are read by "
-                         "`sargeo project` only so far")
+    from .. import sicd
+    if sicd.is_sicd(p):
+        return sicd.read_scene(p)
     return scene_json.read_scene(p)
