@@ -32,6 +32,7 @@ import numpy as np
 
 from .errors import InputError
 from .geodesy import from_ecef, geodetic_to_ecef
+from .models import ImageProjection, SensorModel
 
 log = logging.getLogger(__name__)
 
@@ -371,37 +372,35 @@ def read_scene(path):
     return to_scene(read_sicd(path))
 
 
-def make_sicd_model(scene):
+def make_sicd_model(scene) -> "SicdModel":
     """The model of a SICD scene (what :func:`sargeo.models.make_model` returns for it)."""
-    from .models import SensorModel
-
-    class SicdModel(SensorModel):
-        """The SICD projection behind the SensorModel protocol: ground -> image and the
-        image's times and ranges come from the standard's projection; the sampled ARP
-        trajectory gives sensor states."""
-
-        def __init__(self, sc):
-            super().__init__(sc, "rd")
-            self.sicd = sc.sicd
-
-        def ground_to_image(self, ecef, burst=None, **solver):
-            from .models import ImageProjection
-            pts = np.atleast_2d(np.asarray(ecef, float))
-            row, col, ok = self.sicd.ground_to_image(pts)
-            t, _, _, r, _ = self.sicd.rrdot(*self.sicd.image_coordinates(row, col))
-            status = np.where(ok, 0, 2)
-            return ImageProjection(row, col, np.where(ok, t, np.nan), np.where(ok, r, np.nan),
-                                   np.full(row.shape, -1), status, np.ones(row.shape, int))
-
-        def image_times(self, line, column):
-            t, _, _, r, _ = self.sicd.rrdot(*self.sicd.image_coordinates(
-                np.atleast_1d(line), np.atleast_1d(column)))
-            return t, t, r
-
-        def image_coordinates(self, t, r, ok=None, burst=None):
-            raise NotImplementedError("a SICD grid has no time/range image coordinates")
-
-        def residuals(self, *a, **k):
-            raise NotImplementedError("the adjuster does not take SICD scenes yet")
-
     return SicdModel(scene)
+
+
+class SicdModel(SensorModel):
+    """The SICD projection behind the SensorModel protocol: ground -> image and the image's
+    times and ranges come from the standard's projection; the sampled ARP trajectory gives
+    sensor states."""
+
+    def __init__(self, scene):
+        super().__init__(scene, "rd")
+        self.sicd = scene.sicd
+
+    def ground_to_image(self, ecef, burst=None, **solver):
+        pts = np.atleast_2d(np.asarray(ecef, float))
+        row, col, ok = self.sicd.ground_to_image(pts)
+        t, _, _, r, _ = self.sicd.rrdot(*self.sicd.image_coordinates(row, col))
+        return ImageProjection(row, col, np.where(ok, t, np.nan), np.where(ok, r, np.nan),
+                               np.full(row.shape, -1), np.where(ok, 0, 2),
+                               np.ones(row.shape, int))
+
+    def image_times(self, line, column):
+        t, _, _, r, _ = self.sicd.rrdot(*self.sicd.image_coordinates(
+            np.atleast_1d(line), np.atleast_1d(column)))
+        return t, t, r
+
+    def image_coordinates(self, t, r, ok=None, burst=None):
+        raise NotImplementedError("a SICD grid has no time/range image coordinates")
+
+    def residuals(self, *a, **k):
+        raise NotImplementedError("the adjuster does not take SICD scenes yet")
