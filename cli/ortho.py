@@ -220,9 +220,9 @@ def _run(args, paths, options, mosaic_layers, remote) -> int:
                         m.scene.id, 100 * cov.fraction)
     if args.radiometry != "dn":
         for m in models:
-            if m.scene.sicd is not None:
-                raise InputError(m.scene.source, "--radiometry", "dn for a SICD (its "
-                                 "radiometric polynomials are not applied yet)")
+            if m.scene.sicd is not None and args.radiometry == "gamma0-rtc":
+                raise InputError(m.scene.source, "--radiometry", "dn, beta0, sigma0 or gamma0 "
+                                 "for a SICD (terrain flattening of SICD is not done yet)")
         for m in models:
             if m.scene.calibration is None:
                 log.warning("%s has no calibration: %s computed from |DN|^2 as beta0 "
@@ -322,6 +322,7 @@ def _radiometry_tag(args, models) -> str:
     how = {"vectors": f"Sentinel-1 calibration vectors ({S1_VECTORS.get(q, 'betaNought')}: "
                       "|DN|^2 / A^2, A bilinear in line and pixel)",
            "constant": "the scene's beta0_scale x |DN|^2",
+           "polynomials": "SICD Radiometric scale-factor polynomials x |pixel|^2",
            "none": "|DN|^2 taken as beta0 (the product carries no calibration)"}
     text = {"beta0": "beta0", "sigma0": "sigma0 on the ellipsoid",
             "gamma0": "gamma0 on the ellipsoid",
@@ -332,16 +333,15 @@ def _radiometry_tag(args, models) -> str:
 
 def _single(args, model, raster, dem, grid, options, tags) -> int:
     from sargeo.io.cog import estimated_bytes
-    from sargeo.ortho import orthorectify
+    from sargeo.production import single_scene_ortho
     out = Path(args.out)
     check_free_space(out.parent if str(out.parent) else Path("."),
                      2 * estimated_bytes(grid.width, grid.height, 1 + len(options.layers) * 2,
                                          "float32"), args.out)
     bar = Progress("ortho", "tiles")
-    summary = orthorectify(model, raster, dem, grid, args.out, options.resampling,
-                           options.layers, options.amplitude, options.tile_size,
-                           dict(tags, SARGEO_SCENE=model.scene.id), options.multilook,
-                           options.exact, options.compress, progress=bar)
+    # every option, radiometry included, as the block production gets them
+    summary = single_scene_ortho(model, raster, dem, grid, args.out, options,
+                                 dict(tags, SARGEO_SCENE=model.scene.id), bar)
     bar.close()
     log.info("%d data pixels of %d written to %s", summary.data_pixels,
              grid.width * grid.height, args.out)

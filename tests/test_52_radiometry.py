@@ -217,3 +217,25 @@ def test_a_rendered_gamma0_map_comes_back(tmp_path):
           f"{np.percentile(d, 95):+.3f} dB over {full.sum()} blocks")
     assert abs(np.median(d)) < 0.1, np.median(d)
     assert np.percentile(np.abs(d), 90) < 1.5            # speckle of ~100 looks: 0.4 dB rms
+
+
+def test_the_single_scene_command_applies_the_radiometry(tmp_path, capsys):
+    """`sargeo ortho --out` (one scene) writes what --radiometry and --db ask for: on the
+    uncalibrated sample, beta0 = |DN|^2 and its dB, pixel for pixel (nearest neighbour)."""
+    import rasterio
+    from sargeo_cli.main import main
+    from .conftest import ROOT
+    s = ROOT / "sample_data" / "ortho"
+    outs = {}
+    for name, extra in [("dn", []), ("beta0", ["--radiometry", "beta0"]),
+                        ("db", ["--radiometry", "beta0", "--db"])]:
+        out = tmp_path / f"{name}.tif"
+        code = main(["ortho", str(s / "scene.json"), "--dem", str(s / "dem.tif"), "--out",
+                     str(out), "--resolution", "2", "--resampling", "nearest", *extra])
+        assert code == 0, capsys.readouterr().err
+        with rasterio.open(out) as ds:
+            outs[name] = ds.read(1).astype(float)
+    ok = np.isfinite(outs["dn"]) & (outs["dn"] > 0)
+    assert ok.sum() > 1000
+    assert np.allclose(outs["beta0"][ok], outs["dn"][ok] ** 2, rtol=1e-5)
+    assert np.allclose(outs["db"][ok], 10 * np.log10(outs["dn"][ok] ** 2), atol=1e-4)
