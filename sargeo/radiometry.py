@@ -41,11 +41,16 @@ class Calibration:
     vectors: Optional[dict] = None
     beta0_scale: float = 1.0
     source: str = ""
+    #: 'polynomials' (SICD ``Radiometric``): {quantity: 2-D coefficients in (xrow, ycol)}, the
+    #: value being poly(xrow, ycol) |pixel|^2, and ``to_xy(rows, cols)`` giving the image
+    #: coordinates (m) of file pixels
+    polynomials: Optional[dict] = None
+    to_xy: Optional[object] = None
 
     def __post_init__(self):
-        if self.kind not in ("vectors", "constant"):
-            raise InputError(self.source or "calibration", "kind", "'vectors' or 'constant'",
-                             got=self.kind)
+        if self.kind not in ("vectors", "constant", "polynomials"):
+            raise InputError(self.source or "calibration", "kind",
+                             "'vectors', 'constant' or 'polynomials'", got=self.kind)
         if self.kind == "constant" and not (np.isfinite(self.beta0_scale)
                                             and self.beta0_scale > 0):
             raise InputError(self.source or "scene", "radiometry.beta0_scale",
@@ -55,6 +60,8 @@ class Calibration:
         """True when the product itself defines ``quantity`` (no incidence angle needed)."""
         if self.kind == "vectors":
             return quantity in self.vectors
+        if self.kind == "polynomials":
+            return quantity in self.polynomials
         return quantity == "beta0"
 
     def factor(self, quantity: str, rows, cols) -> np.ndarray:
@@ -64,6 +71,9 @@ class Calibration:
         cols = np.asarray(cols, float)
         if self.kind == "constant":
             return np.full((rows.size, cols.size), self.beta0_scale)
+        if self.kind == "polynomials":
+            xr, yc = self.to_xy(rows, cols)
+            return np.polynomial.polynomial.polygrid2d(xr, yc, self.polynomials[quantity])
         a = vector_lut(self.lines, self.pixels, self.vectors[quantity], rows, cols)
         return 1.0 / (a * a)
 

@@ -75,6 +75,7 @@ class SicdGeometry:
     collect_start: str = ""        # ISO 8601 UTC of t = 0 (Timeline.CollectStart)
     wavelength_m: float = 0.03     # centre wavelength (RadarCollection)
     raster: Optional[str] = None   # the NITF itself (its I/Q image), None for an XML
+    radiometric: Optional[dict] = None   # {beta0|sigma0|gamma0: 2-D SF polynomial}
     polar_ang: Optional[np.ndarray] = None
     ksf: Optional[np.ndarray] = None
     time_ca: Optional[np.ndarray] = None
@@ -322,8 +323,14 @@ def read_sicd(path) -> SicdGeometry:
         f0 = 0.5 * (float(rc.TxFrequency.Min) + float(rc.TxFrequency.Max))
         wavelength = 299792458.0 / f0
     raster = src if not src.lower().endswith(".xml") else None
+    radiometric = None
+    if m.Radiometric is not None:
+        radiometric = {q: np.asarray(getattr(m.Radiometric, k).get_array(), float)
+                       for q, k in (("beta0", "BetaZeroSFPoly"), ("sigma0", "SigmaZeroSFPoly"),
+                                    ("gamma0", "GammaZeroSFPoly"))
+                       if getattr(m.Radiometric, k, None) is not None} or None
     return SicdGeometry(
-        wavelength_m=wavelength, raster=raster,
+        wavelength_m=wavelength, raster=raster, radiometric=radiometric,
         source=src, rows=int(im.NumRows), cols=int(im.NumCols),
         first_row=int(im.FirstRow or 0), first_col=int(im.FirstCol or 0),
         scp_pixel=np.asarray(_need(src, im.SCPPixel, "ImageData.SCPPixel").get_array(), float),
@@ -350,6 +357,7 @@ def to_scene(g: SicdGeometry):
     has the file's rows as lines and columns as columns; the projection itself is
     :class:`SicdModel`'s. The grid's time and range axes are representative only (the mid
     time and the SCP range), as the SICD grid is not a time-per-line grid."""
+    from .radiometry import Calibration
     from .scene import Doppler, ImageGrid, Radar, Scene, Trajectory
     rr = np.array([0.0, 0.0, g.rows - 1.0, g.rows - 1.0, 0.5 * (g.rows - 1)])
     cc = np.array([0.0, g.cols - 1.0, 0.0, g.cols - 1.0, 0.5 * (g.cols - 1)])
@@ -364,7 +372,10 @@ def to_scene(g: SicdGeometry):
     return Scene(id=Path(g.source).stem, sensor="SICD", epoch=g.collect_start,
                  radar=Radar(g.wavelength_m, "left" if g.look > 0 else "right"), image=image,
                  doppler=Doppler.zero(), trajectory=Trajectory(ts, pos, vel), raster=g.raster,
-                 source=g.source, sicd=g)
+                 source=g.source, sicd=g,
+                 calibration=None if g.radiometric is None else Calibration(
+                     "polynomials", polynomials=g.radiometric, to_xy=g.image_coordinates,
+                     source=g.source))
 
 
 def read_scene(path):

@@ -146,6 +146,21 @@ def test_ortho_of_a_sicd_is_the_sicd_projection(tmp_path, capsys):
         z = ds.read(1).astype(float) + 1j * ds.read(2).astype(float)
     li, ci = np.rint(a[1][ok]).astype(int), np.rint(a[2][ok]).astype(int)
     assert np.allclose(a[0][ok], np.abs(z[li, ci]), rtol=1e-5, atol=1e-6)
+    # calibrated: sigma0 = SigmaZeroSFPoly(xrow, ycol) |pixel|^2, the polynomial evaluated
+    # by sarpy
+    cal = tmp_path / "s0.tif"
+    code = main(["ortho", f, "--dem", str(dem), "--out", str(cal), "--resolution", "2",
+                 "--radiometry", "sigma0", "--resampling", "nearest"])
+    assert code == 0, capsys.readouterr().err
+    with rasterio.open(cal) as ds:
+        s0 = ds.read(1)
+        assert "SICD Radiometric" in ds.tags()["SARGEO_RADIOMETRY"]
+    meta = _sarpy_meta(f)
+    im = meta.ImageData
+    xr = (li + im.FirstRow - im.SCPPixel.Row) * meta.Grid.Row.SS
+    yc = (ci + im.FirstCol - im.SCPPixel.Col) * meta.Grid.Col.SS
+    want = meta.Radiometric.SigmaZeroSFPoly(xr, yc) * np.abs(z[li, ci]) ** 2
+    assert np.allclose(s0[ok], want, rtol=1e-5)
 
 
 def test_commands_that_need_the_time_grid_refuse_a_sicd(tmp_path, capsys):
