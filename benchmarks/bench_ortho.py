@@ -78,12 +78,37 @@ def run_ortho(folder: Path, out_size: int, res: float, out: Path, compress="defl
     return grid, time.perf_counter() - t0
 
 
+def rtc_part(folder, a, read_scene, SensorModel, dem, output_grid):
+    """gamma0-rtc against the plain ortho on the same rtc-size square grid, same run."""
+    from dataclasses import replace as dc_replace
+    from sargeo.ortho import OrthoOptions
+    from sargeo.production import single_scene_ortho
+    from sargeo.radiometry import Calibration
+    sc = read_scene(folder / "scene.json")
+    m = SensorModel(dc_replace(sc, calibration=Calibration("constant")), "rcd")
+    full = output_grid(m, dem, a.res)
+    cx = full.transform.c + full.width * a.res / 2
+    cy = full.transform.f - full.height * a.res / 2
+    half = a.rtc_size * a.res / 2
+    g4 = output_grid(m, dem, a.res, full.crs, (cx - half, cy - half, cx + half, cy + half))
+    times = {}
+    for q in ("dn", "gamma0-rtc", "dn", "gamma0-rtc"):
+        t0 = time.perf_counter()
+        single_scene_ortho(m, folder / "img.tif", dem, g4, folder / f"{q}.tif",
+                           OrthoOptions(radiometry=q), {})
+        times[q] = time.perf_counter() - t0
+    print(f"gamma0-rtc {g4.width} x {g4.height}: {times['gamma0-rtc']:.1f} s vs plain "
+          f"{times['dn']:.1f} s ({times['gamma0-rtc'] / times['dn']:.2f}x)")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=10000)
     ap.add_argument("--memory-size", type=int, default=20000)
     ap.add_argument("--res", type=float, default=0.5)
     ap.add_argument("--rtc-size", type=int, default=3000)
+    ap.add_argument("--rtc-only", action="store_true",
+                    help="only part 4 (gamma0-rtc against the plain ortho)")
     ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
@@ -97,8 +122,16 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         t0 = time.perf_counter()
-        make_inputs(folder, a.size, a.res)
+        make_inputs(folder, a.rtc_size + 1000 if a.rtc_only else a.size, a.res)
         print(f"inputs made in {time.perf_counter() - t0:.1f} s")
+        if a.rtc_only:
+            from sargeo.io.raster import read_dem
+            from sargeo.io.scene_json import read_scene
+            from sargeo.models import SensorModel
+            from sargeo.ortho import output_grid
+            rtc_part(folder, a, read_scene, SensorModel, read_dem(folder / "dem.tif"),
+                     output_grid)
+            return
         # 1. geometry alone on a 2000 x 2000 block
         from sargeo.io.raster import read_dem
         from sargeo.io.scene_json import read_scene
@@ -151,25 +184,7 @@ def main():
         print(f"ortho {g3.width} x {g3.height} (zstd): {dt3:.1f} s = {npx / dt3 / 1e6:.2f} M "
               f"pixels/s; ratio to the floor {floor / (npx / dt3):.1f}x")
         # 4. gamma0-rtc against the plain ortho, same grid
-        from dataclasses import replace as dc_replace
-        from sargeo.ortho import OrthoOptions
-        from sargeo.production import single_scene_ortho
-        from sargeo.radiometry import Calibration
-        sc = read_scene(folder / "scene.json")
-        m = SensorModel(dc_replace(sc, calibration=Calibration("constant")), "rcd")
-        full = output_grid(m, dem, a.res)
-        cx = full.transform.c + full.width * a.res / 2
-        cy = full.transform.f - full.height * a.res / 2
-        half = a.rtc_size * a.res / 2
-        g4 = output_grid(m, dem, a.res, full.crs, (cx - half, cy - half, cx + half, cy + half))
-        times = {}
-        for q in ("dn", "gamma0-rtc", "dn", "gamma0-rtc"):
-            t0 = time.perf_counter()
-            single_scene_ortho(m, folder / "img.tif", dem, g4, folder / f"{q}.tif",
-                               OrthoOptions(radiometry=q), {})
-            times[q] = time.perf_counter() - t0
-        print(f"gamma0-rtc {g4.width} x {g4.height}: {times['gamma0-rtc']:.1f} s vs plain "
-              f"{times['dn']:.1f} s ({times['gamma0-rtc'] / times['dn']:.2f}x)")
+        rtc_part(folder, a, read_scene, SensorModel, dem, output_grid)
         # 3. memory in a child process
         r = subprocess.run([sys.executable, __file__, "--res", str(a.res), "--child", str(folder),
                             str(a.memory_size)], capture_output=True, text=True)

@@ -129,10 +129,21 @@ def _clip(xs, ys, n, edge, value, keep_below, ox, oy):
 
 
 @nb.njit(cache=True, nogil=True)
-def _splat_triangle(l, c, weight, r0, c0, out):
+def _polygon_area(xs, ys, n):
+    s = 0.0
+    for q in range(n):
+        p = (q + 1) % n
+        s += xs[q] * ys[p] - xs[p] * ys[q]
+    return abs(0.5 * s)
+
+
+@nb.njit(cache=True, nogil=True)
+def _splat_triangle(l, c, weight, r0, c0, out, xa, ya, xb, yb, xs, ys):
     """Add ``weight`` to the radar pixels of ``out`` (first row r0, first column c0) in
     proportion to the area of the triangle (l, c) (line, column of its corners, pixel-centre
-    based: pixel k spans [k - 0.5, k + 0.5)) that falls in each."""
+    based: pixel k spans [k - 0.5, k + 0.5)) that falls in each. The triangle is cut into
+    its part in each row of pixels, and that part into its pixels (exact polygon clipping);
+    ``xa`` .. ``ys`` are work buffers of at least 16 values."""
     rows, cols = out.shape
     area = 0.5 * abs((l[1] - l[0]) * (c[2] - c[0]) - (l[2] - l[0]) * (c[1] - c[0]))
     lmin = min(l[0], l[1], l[2])
@@ -150,33 +161,44 @@ def _splat_triangle(l, c, weight, r0, c0, out):
         if 0 <= i < rows and 0 <= k < cols:
             out[i, k] += weight
         return
-    xa = np.empty(16)
-    ya = np.empty(16)
-    xb = np.empty(16)
-    yb = np.empty(16)
     for i in range(i0, i1 + 1):
         ii = i - r0
         if ii < 0 or ii >= rows:
             continue
-        for k in range(k0, k1 + 1):
+        for q in range(3):
+            xa[q] = c[q]
+            ya[q] = l[q]
+        n = 3
+        if i0 != i1:       # the part of the triangle in this row of pixels
+            n = _clip(xa, ya, n, 1, i - 0.5, False, xb, yb)
+            n = _clip(xb, yb, n, 1, i + 0.5, True, xs, ys)
+        else:
+            for q in range(3):
+                xs[q] = xa[q]
+                ys[q] = ya[q]
+        if n < 3:
+            continue
+        xmin = xs[0]
+        xmax = xs[0]
+        for q in range(1, n):
+            xmin = min(xmin, xs[q])
+            xmax = max(xmax, xs[q])
+        ka = max(int(math.floor(xmin + 0.5)), k0)
+        kb = min(int(math.floor(xmax + 0.5)), k1)
+        if ka == kb:       # the row's part lies in one pixel
+            kk = ka - c0
+            if 0 <= kk < cols:
+                out[ii, kk] += weight * _polygon_area(xs, ys, n) / area
+            continue
+        for k in range(ka, kb + 1):
             kk = k - c0
             if kk < 0 or kk >= cols:
                 continue
-            for q in range(3):
-                xa[q] = c[q]
-                ya[q] = l[q]
-            n = 3
-            n = _clip(xa, ya, n, 0, k - 0.5, False, xb, yb)
-            n = _clip(xb, yb, n, 0, k + 0.5, True, xa, ya)
-            n = _clip(xa, ya, n, 1, i - 0.5, False, xb, yb)
-            n = _clip(xb, yb, n, 1, i + 0.5, True, xa, ya)
-            if n < 3:
+            m = _clip(xs, ys, n, 0, k - 0.5, False, xb, yb)
+            m = _clip(xb, yb, m, 0, k + 0.5, True, xa, ya)
+            if m < 3:
                 continue
-            s = 0.0
-            for q in range(n):
-                p = (q + 1) % n
-                s += xa[q] * ya[p] - xa[p] * ya[q]
-            out[ii, kk] += weight * abs(0.5 * s) / area
+            out[ii, kk] += weight * _polygon_area(xa, ya, m) / area
 
 
 @nb.njit(cache=True, nogil=True, parallel=True)
@@ -207,6 +229,7 @@ def accumulate_rows(line, col, ecef, sensor, up, r0, c0, out, row_a, row_b):
     R, C = line.shape
     ll = np.empty(3)
     cc = np.empty(3)
+    work = np.empty((6, 16))
     tri = ((0, 0, 0, 1, 1, 1), (0, 0, 1, 1, 1, 0))
     for i in range(row_a, row_b):
         for j in range(C - 1):
@@ -243,7 +266,8 @@ def accumulate_rows(line, col, ecef, sensor, up, r0, c0, out, row_a, row_b):
                 proj = (nx * lx + ny * ly + nz * lz) / norm
                 if proj <= 0.0:
                     continue
-                _splat_triangle(ll, cc, proj, r0, c0, out)
+                _splat_triangle(ll, cc, proj, r0, c0, out, work[0], work[1], work[2],
+                                work[3], work[4], work[5])
 
 
 # ---------------------------------------------------------------------------------------------
