@@ -830,14 +830,15 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
                  resampling: str = "bilinear", layers=(), amplitude: bool = False,
                  tile_size: int = 512, tags: Optional[dict] = None, multilook: bool = False,
                  exact: bool = False, compress: str = "deflate",
-                 progress: Optional[Callable] = None) -> OrthoSummary:
+                 progress: Optional[Callable] = None, radiometry: str = "dn",
+                 db: bool = False) -> OrthoSummary:
     """Write the orthoimage of ``raster_path`` on ``grid`` to ``out_path`` as a Cloud
     Optimized GeoTIFF (tiled, overviews, NaN nodata), atomically. ``layers``: extra bands
     ``lut`` (line and column), ``incidence`` (local incidence angle, deg) and ``mask``
-    (layover/shadow). The same tile computation as the block production
-    (:mod:`sargeo.production`), run in this process."""
+    (layover/shadow); ``radiometry`` and ``db`` as :class:`OrthoOptions`. The same tile
+    computation as the block production (:mod:`sargeo.production`), run in this process."""
     from .production import single_scene_ortho
     options = OrthoOptions(resampling, tuple(layers), amplitude, multilook, exact, tile_size,
-                           compress)
+                           compress, radiometry, db)
     return single_scene_ortho(model, raster_path, dem, grid, out_path, options, tags or {},
                               progress)

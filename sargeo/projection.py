@@ -43,11 +43,9 @@ def image_to_ground(model: SensorModel, line, column, height=None, dem=None,
     n = line.size
     if (height is None) == (dem is None):
         raise ValueError("give exactly one of height and dem")
-    if getattr(model.scene, "sicd", None) is not None:    # the SICD standard's projection
-        g = model.scene.sicd
-        p = g.image_to_ground(line, column, height) if dem is None else \
-            g.image_to_dem(line, column, dem)
-        return GroundSolution(p, np.isfinite(p[:, 0]), np.ones(n, dtype=np.int64))
+    own = getattr(model, "image_to_ground", None)
+    if own is not None:      # a model with its own standard's projection (SICD)
+        return own(line, column, height=height, dem=dem)
     t, _, rng = model.image_times(line, column)
     st = model.state(t)
     s = st[:, 0:3]

@@ -373,20 +373,6 @@ class Attitude:
                    np.array([roll_rad]))
 
 
-def iso_utc(epoch: str, times_s) -> list:
-    """ISO 8601 UTC strings (nanoseconds) of times in seconds after ``epoch``; '' for NaN."""
-    e = np.datetime64(epoch.rstrip("Z"), "ns")
-    out = []
-    for t in np.atleast_1d(np.asarray(times_s, dtype=float)):
-        if not np.isfinite(t):
-            out.append("")
-            continue
-        whole = np.floor(t)
-        ns = int(whole) * 1_000_000_000 + int(round((t - whole) * 1e9))
-        out.append(np.datetime_as_string(e + np.timedelta64(ns, "ns"), unit="ns") + "Z")
-    return out
-
-
 @dataclass(frozen=True, eq=False)
 class Scene:
     """One SAR scene: identification, radar, image grid, Doppler, trajectory and POS attitude."""
@@ -412,7 +398,16 @@ class Scene:
     def utc(self, times_s) -> list:
         """ISO 8601 UTC strings (nanoseconds) of times in seconds after the epoch; '' for
         NaN."""
-        return iso_utc(self.epoch, times_s)
+        e = np.datetime64(self.epoch.rstrip("Z"), "ns")
+        out = []
+        for t in np.atleast_1d(np.asarray(times_s, dtype=float)):
+            if not np.isfinite(t):
+                out.append("")
+                continue
+            whole = np.floor(t)
+            ns = int(whole) * 1_000_000_000 + int(round((t - whole) * 1e9))
+            out.append(np.datetime_as_string(e + np.timedelta64(ns, "ns"), unit="ns") + "Z")
+        return out
 
     def __post_init__(self):
         if not isinstance(self.id, str) or not self.id:

@@ -33,6 +33,7 @@ import numpy as np
 from .errors import InputError
 from .geodesy import from_ecef, geodetic_to_ecef
 from .models import ImageProjection, SensorModel
+from .projection import GroundSolution, _normal
 
 log = logging.getLogger(__name__)
 
@@ -169,17 +170,6 @@ class SicdGeometry:
         _, arp, varp, r, rdot = self.rrdot(xr, yc)
         return self.rrdot_to_hae(arp, varp, r, rdot, hae)
 
-    def utc(self, t) -> list:
-        """ISO 8601 UTC strings of times after the collection start ('' for NaN)."""
-        from .scene import iso_utc
-        return iso_utc(self.collect_start, t)
-
-    def contains(self, row, col, margin: float = 0.5):
-        row = np.asarray(row, float)
-        col = np.asarray(col, float)
-        return ((row >= -margin) & (row <= self.rows - 1 + margin) & (col >= -margin)
-                & (col <= self.cols - 1 + margin))
-
     def image_to_dem(self, row, col, dem, tol_m: float = 1e-4, maxiter: int = 40):
         """(N, 3) ECF of file pixels on a :class:`sargeo.io.raster.Dem`: the height is taken
         from the DEM at the current point until it stops changing; NaN off the DEM."""
@@ -235,11 +225,6 @@ class SicdGeometry:
         col = yc / self.col_ss + self.scp_pixel[1] - self.first_col
         ok = done & np.isfinite(row) & np.isfinite(col)
         return np.where(ok, row, np.nan), np.where(ok, col, np.nan), ok
-
-
-def _normal(lat, lon):
-    cl = np.cos(lat)
-    return np.stack([cl * np.cos(lon), cl * np.sin(lon), np.sin(lat)], axis=-1)
 
 
 # -- reading ---------------------------------------------------------------------------------
@@ -404,6 +389,14 @@ class SicdModel(SensorModel):
         return ImageProjection(row, col, np.where(ok, t, np.nan), np.where(ok, r, np.nan),
                                np.full(row.shape, -1), np.where(ok, 0, 2),
                                np.ones(row.shape, int))
+
+    def image_to_ground(self, line, column, height=None, dem=None) -> GroundSolution:
+        """The standard's image -> ground on ``height`` or ``dem`` (what
+        :func:`sargeo.projection.image_to_ground` answers for this model)."""
+        g = self.sicd
+        p = g.image_to_ground(line, column, height) if dem is None else \
+            g.image_to_dem(line, column, dem)
+        return GroundSolution(p, np.isfinite(p[:, 0]), np.ones(p.shape[0], dtype=np.int64))
 
     def image_times(self, line, column):
         t, _, _, r, _ = self.sicd.rrdot(*self.sicd.image_coordinates(
