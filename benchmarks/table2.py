@@ -1,11 +1,14 @@
 """Reproduce the structure of the paper's Table 2 on the simulated `dengfeng` block.
 
-    python benchmarks/table2.py [--seed 1] [--model rcd] [--out table2.md]
+    python benchmarks/table2.py [--seed 1] [--model rcd] [--error-model motion-compensation]
+                                [--priors scenes|fixed] [--out table2.md]
 
 Rows: GCP layouts 0/1/4/5/9/15 x {east strips only, both directions} x {state vector only,
 + self-calibration}, plus the unadjusted stereo positioning (POS orientation, points intersected
 from all their rays). Columns: check-point RMS in plane and height (m) against the simulated
 truth, with sigma0 and the solve time. Check points are all known points that are not control.
+Priors: by default those ``sargeo adjust`` takes with no sigma flags, from the scenes' stated
+POS accuracy (``--priors fixed``: the flags 5 m, 0.05 m/s, 0.1 deg, 0.01 deg/s per scene).
 """
 
 import argparse
@@ -47,6 +50,9 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--model", default="rcd", choices=["rcd", "rd"])
     ap.add_argument("--layouts", default="0,1,4,5,9,15")
+    ap.add_argument("--error-model", default="motion-compensation",
+                    choices=["motion-compensation", "basic"])
+    ap.add_argument("--priors", default="scenes", choices=["scenes", "fixed"])
     ap.add_argument("--out", help="also write the table (Markdown) to this file")
     ap.add_argument("--noise-px", type=float, default=None,
                     help="measurement noise (px; default the preset's 0.5)")
@@ -61,11 +67,17 @@ def main():
                 scene_offset_sigma_m=k * base.scene_offset_sigma_m,
                 velocity_bias_sigma_mps=k * base.velocity_bias_sigma_mps,
                 wobble_m=k * base.wobble_m,
-                gcp_sigma_m=tuple(k * v for v in base.gcp_sigma_m))
+                turbulence_m=tuple(k * v for v in base.turbulence_m),
+                doppler_error_hz=k * base.doppler_error_hz,
+                scene_doppler_error_hz=k * base.scene_doppler_error_hz,
+                gcp_sigma_m=tuple(k * v for v in base.gcp_sigma_m),
+                error_model=a.error_model)
     if a.noise_px is not None:
         over["sigma_px"] = a.noise_px
     block = simulate.simulate_block(simulate.preset("dengfeng", **over), a.seed)
-    print(f"simulated dengfeng seed {a.seed}: {len(block.scenes)} scenes, "
+    priors = PRIORS if a.priors == "fixed" else Priors.from_scenes(block.scenes)
+    print(f"priors: {priors}")
+    print(f"simulated dengfeng ({a.error_model}) seed {a.seed}: {len(block.scenes)} scenes, "
           f"{len(block.point_ids)} points, {block.meas_point.size} measurements "
           f"({time.perf_counter() - t0:.1f} s)")
     rows = []
@@ -85,7 +97,7 @@ def main():
             for layout in a.layouts.split(","):
                 prob = problem(block, layout, east_only)
                 opts = adjustment.AdjustmentOptions(model=a.model, self_calibration=selfcal,
-                                                    priors=PRIORS, point_precision=False)
+                                                    priors=priors, point_precision=False)
                 t1 = time.perf_counter()
                 res = adjustment.adjust(prob, opts)
                 dt = time.perf_counter() - t1

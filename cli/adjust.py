@@ -85,7 +85,7 @@ def run(args) -> int:
     problem = build_problem(scenes, known, meas, control, crs, args.gcp_sigma_m, args.sigma_px,
                             sources=(args.points, args.measurements, "--control"))
     opts = AdjustmentOptions(model=args.model, self_calibration=args.self_calibration,
-                             group_by=args.group_by, priors=priors_from(args),
+                             group_by=args.group_by, priors=priors_from(args, scenes),
                              robust=not args.no_robust)
 
     def progress(it, cost, phase):

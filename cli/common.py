@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import math
 from pathlib import Path
+from dataclasses import replace
 
 log = logging.getLogger("sargeo.cli")
 
@@ -117,20 +118,37 @@ PRIOR_FLAGS = (("--pos-sigma-m", 10.0, "a0, b0, c0 (m)"),
 
 def add_prior_args(p):
     for flag, default, what in PRIOR_FLAGS:
-        p.add_argument(flag, type=positive_float, default=default,
-                       help=f"{what}; default {default:g}")
+        if flag == "--sigma-px":
+            p.add_argument(flag, type=positive_float, default=default,
+                           help=f"{what}; default {default:g}")
+            continue
+        scenes = "" if flag == "--cal-sigma-px" else " unless the scenes state a pos_accuracy"
+        p.add_argument(flag, type=positive_float, default=None,
+                       help=f"{what}; default {default:g}{scenes}")
 
 
-def priors_from(args):
-    from sargeo.errors import InputError
+def priors_from(args, scenes=()):
+    """The priors of SPEC 6: the scenes' stated POS accuracy (``pos_accuracy``) where they
+    carry one, else the flags' defaults; a flag given overrides its field (and drops the
+    strip-common part of what it weights: a flag's sigma is independent per group)."""
     from sargeo.resection import Priors
-    vals = dict(pos_sigma_m=args.pos_sigma_m, pos_drift_sigma_mps=args.pos_drift_sigma_mps,
-                att_sigma_deg=args.att_sigma_deg, att_drift_sigma_degps=args.att_drift_sigma_degps,
-                vel_sigma_mps=args.vel_sigma_mps, cal_sigma_px=args.cal_sigma_px)
-    for k, v in vals.items():
-        if not v > 0:
-            raise InputError("--" + k.replace("_", "-"), "value", "a positive number", got=v)
-    return Priors(**vals)
+    names = {"pos_sigma_m": ("strip_pos_sigma_m",),
+             "pos_drift_sigma_mps": ("strip_pos_drift_sigma_mps",),
+             "att_sigma_deg": ("strip_att_sigma_deg",), "att_drift_sigma_degps": (),
+             "vel_sigma_mps": ("strip_vel_sigma_mps",), "cal_sigma_px": ()}
+    base = Priors()
+    priors = Priors.from_scenes(scenes, base) if scenes else None
+    if priors is None:
+        priors = base
+    else:
+        log.info("POS priors from the scenes' stated accuracy: %s", priors)
+    over = {}
+    for k, strip in names.items():
+        v = getattr(args, k, None)
+        if v is not None:
+            over[k] = v
+            over.update({s: 0.0 for s in strip})
+    return replace(priors, **over)
 
 
 def _number(kind, test, what):

@@ -75,7 +75,8 @@ def run(args) -> int:
                                               column).to_dict()
     if args.resect:
         sig = np.where(np.isfinite(meas.sigma_px[keep]), meas.sigma_px[keep], args.sigma_px)
-        res = resect(scene, args.model, ids, ecef, line, column, sig, priors_from(args),
+        res = resect(scene, args.model, ids, ecef, line, column, sig,
+                     priors_from(args, [scene]).merged(),
                      args.self_calibration)
         if not res:
             log.warning("resection did not converge in %d iterations", res.iterations)

@@ -1,6 +1,7 @@
 """Write a synthetic block with its truth (SPEC section 7 layout).
 
   sargeo simulate PRESET --out DIR [--seed N] [--blunders FRACTION] [--noise-px S]
+                  [--error-model motion-compensation|basic]
                   [--images [--looks L] [--image-area-m M]] [--pixel-scale K] [--overwrite]
 
 PRESET ``dengfeng`` is the paper's block (99 airborne X-band scenes in 6 east + 5 west strips;
@@ -25,6 +26,12 @@ def add_arguments(p):
                    help="fraction of measurements given 15-40 px blunders (default 0)")
     p.add_argument("--noise-px", type=non_negative_float, default=None,
                    help="measurement noise sigma in px (default 0.5)")
+    p.add_argument("--error-model", choices=["motion-compensation", "basic"],
+                   default="motion-compensation",
+                   help="motion-compensation (default): each strip focused on a straight "
+                        "reference track with its processing Doppler, the scenes deliver that "
+                        "track and an annotated Doppler; basic: Range-Doppler along the true "
+                        "track, the scenes deliver the POS (DIR/README.md has the magnitudes)")
     p.add_argument("--images", action="store_true",
                    help="render every scene's amplitude image (forward from radar pixels to the "
                         "DEM; a few M pixels/s: use the 'pair' preset for a quick look)")
@@ -52,7 +59,7 @@ def run(args) -> int:
                          got="a file" if not out.is_dir() else "a folder with files")
     from .common import check_writable_folder
     check_writable_folder(out.parent if str(out.parent) else Path("."), "--out", args.out)
-    kw = {}
+    kw = {"error_model": args.error_model}
     if args.blunders is not None:
         if not 0 <= args.blunders < 1:
             raise InputError("--blunders", "value", "a fraction in [0, 1)", got=args.blunders)

@@ -124,12 +124,36 @@ class _Layout:
         self.self_cal = opts.self_calibration
         self.n_orient = self.nc * len(self.group_names)
         self.n = self.n_orient + (2 * len(self.sensors) if self.self_cal else 0)
-        sd = opts.priors.orientation_sigmas(self.kind.attitude_params)
+        priors = opts.priors
+        if priors.correlated and opts.group_by != "scene":
+            priors = priors.merged()
+        sd = priors.orientation_sigmas(self.kind.attitude_params)
         prior = np.tile(sd, len(self.group_names))
         if self.self_cal:
             prior = np.concatenate([prior, np.full(2 * len(self.sensors),
-                                                   opts.priors.cal_sigma_px)])
+                                                   priors.cal_sigma_px)])
+        #: the prior weight: ``prior_pw`` its diagonal, ``prior_off`` (sparse, or None) the
+        #: rest, ``prior_blocks`` that rest as (group row, group col, nc x nc blocks);
+        #: ``prior_sd`` the marginal sigma of each unknown
+        self.prior_pw = 1.0 / prior ** 2
         self.prior_sd = prior
+        self.prior_off, self.prior_blocks = None, None
+        if priors.correlated:
+            prior_information(self, scenes, priors)
+
+    def prior_quad(self, x) -> float:
+        """x' P x of the prior weight P."""
+        q = float(np.sum(self.prior_pw * x * x))
+        if self.prior_off is not None:
+            q += float(x @ (self.prior_off @ x))
+        return q
+
+    def prior_grad(self, x) -> np.ndarray:
+        """P x."""
+        g = self.prior_pw * x
+        if self.prior_off is not None:
+            g = g + self.prior_off @ x
+        return g
 
     def columns(self, scene: int) -> np.ndarray:
         g = self.scene_group[scene]
@@ -151,6 +175,73 @@ class _Layout:
             c = self.n_orient + 2 * self.scene_cal[scene]
             kw.update(dx0_px=x[c], dy0_px=x[c + 1])
         return SceneCorrection(**kw)
+
+
+def prior_information(lay: "_Layout", scenes, priors) -> None:
+    """Correlated POS priors (set on ``lay``): the scenes of one strip (``Scene.strip``), one
+    group each, share a random offset o and drift d of the strip-common sigmas, and each adds
+    its own offset and drift of the per-scene sigmas, so that for scenes j, k at group times
+    tau (from the strip's middle time)::
+
+        cov(a0_j, a0_k) = so^2 + sd^2 tau_j tau_k + [j = k] s0^2
+        cov(a0_j, a1_k) = sd^2 tau_j,    cov(a1_j, a1_k) = sd^2 + [j = k] s1^2
+
+    per east/north/up axis (the RCD angles: offsets common to the strip, no common drift;
+    the ``rd`` velocity offset: a common part). The weight is the inverse of that covariance,
+    strip by strip."""
+    nc, attitude = lay.nc, lay.kind.attitude_params
+    own = priors.orientation_sigmas(attitude)
+    common = priors.strip_sigmas(attitude)
+    pairs = [(0, 1), (2, 3), (4, 5)] + ([(6, 7), (8, 9)] if attitude else [(6,), (7,), (8,)])
+    strips: dict = {}
+    for gi, members in enumerate(lay.group_scenes):
+        name = scenes[members[0]].strip
+        if name:
+            strips.setdefault(name, []).append(gi)
+    n_o = lay.n_orient
+    rows, cols, vals = [], [], []
+    sd = lay.prior_sd.copy()
+    for name, groups in strips.items():
+        if len({scenes[k].epoch for gi in groups for k in lay.group_scenes[gi]}) > 1:
+            log.warning("the scenes of strip %s have different epochs: their POS priors are "
+                        "not correlated", name)
+            continue
+        g = np.array(groups)
+        m = g.size
+        t_mid = group_reference_time([scenes[k] for gi in groups for k in lay.group_scenes[gi]])
+        tau = lay.t_ref[g] - t_mid
+        for pr in pairs:
+            if len(pr) == 2:
+                so, sdr = common[pr[0]], common[pr[1]]
+                cov = np.zeros((2 * m, 2 * m))
+                cov[:m, :m] = so ** 2 + sdr ** 2 * np.outer(tau, tau) + own[pr[0]] ** 2 * np.eye(m)
+                cov[:m, m:] = sdr ** 2 * tau[:, None]
+                cov[m:, :m] = cov[:m, m:].T
+                cov[m:, m:] = sdr ** 2 + own[pr[1]] ** 2 * np.eye(m)
+            else:
+                cov = common[pr[0]] ** 2 + own[pr[0]] ** 2 * np.eye(m)
+            idx = np.concatenate([g * nc + c for c in pr])
+            w = np.linalg.inv(cov)
+            w = 0.5 * (w + w.T)
+            sd[idx] = np.sqrt(np.diag(cov))
+            lay.prior_pw[idx] = np.diag(w)
+            ii, jj = np.meshgrid(idx, idx, indexing="ij")
+            off = ii != jj
+            rows.append(ii[off])
+            cols.append(jj[off])
+            vals.append(w[off])
+    lay.prior_sd = sd
+    if not rows:
+        return
+    r, c, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+    lay.prior_off = sp.csr_matrix((v, (r, c)), shape=(lay.n, lay.n))
+    # the same as nc x nc blocks between groups, for the reduced normal matrix
+    gr, gc = r // nc, c // nc
+    key = gr * (n_o // nc) + gc
+    uniq, inv = np.unique(key, return_inverse=True)
+    blocks = np.zeros((uniq.size, nc, nc))
+    np.add.at(blocks, (inv, r % nc, c % nc), v)
+    lay.prior_blocks = (uniq // (n_o // nc), uniq % (n_o // nc), blocks)
 
 
 def _ground_weight(known_ecef, sigma_enu):
@@ -294,7 +385,7 @@ class _Solver:
     def cost(self, vx, vy, x, pts, active, weights):
         w = weights[active] / self.p.meas_sigma[active] ** 2
         c = np.sum(w * (vx[active] ** 2 + vy[active] ** 2))
-        c += np.sum((x / self.lay.prior_sd) ** 2)
+        c += self.lay.prior_quad(x)
         if self.ctrl_idx.size:
             d = pts[self.ctrl_idx] - self.p.known_ecef[self.ctrl_idx]
             c += np.einsum("ni,nij,nj->", d, self.wg, d)
@@ -358,10 +449,18 @@ class _Solver:
         blocks, strip, rhs, vinv, gp, c = adjustment_kernels.schur_reduce_blocks(
             joa, jpa, r, ca, order, starts, gv, gg, lay.n, nc, lay.n_orient, table, co.nnz,
             numba.get_num_threads() if self.n_p > 2000 else 1)
-        pw = 1.0 / lay.prior_sd ** 2
-        red = _Reduced(blocks, co.row.astype(np.int64), co.col.astype(np.int64), strip, pw,
-                       lay.n_orient, nc)
-        return red, rhs + pw * x, vinv, gp, c
+        row, col = co.row.astype(np.int64), co.col.astype(np.int64)
+        if lay.prior_blocks is not None:
+            # correlated priors couple the groups of a strip, observed together or not
+            pr, pc, pb = lay.prior_blocks
+            at = table[pr, pc]
+            have = at >= 0
+            np.add.at(blocks, at[have], pb[have])
+            blocks = np.concatenate([blocks, pb[~have]])
+            row = np.concatenate([row, pr[~have]])
+            col = np.concatenate([col, pc[~have]])
+        red = _Reduced(blocks, row, col, strip, lay.prior_pw, lay.n_orient, nc)
+        return red, rhs + lay.prior_grad(x), vinv, gp, c
 
 
 class _Reduced:
@@ -763,7 +862,7 @@ class _Run:
         n_unk = lay.n + 3 * int(used.sum())
         redundancy = n_obs_img + n_ctrl + lay.n - n_unk
         vtpv = float(np.nansum(((vx ** 2 + vy ** 2) / p.meas_sigma ** 2)[active]))
-        vtpv += float(np.sum((x / lay.prior_sd) ** 2))
+        vtpv += lay.prior_quad(x)
         if solver.ctrl_idx.size:
             d = pts[solver.ctrl_idx] - p.known_ecef[solver.ctrl_idx]
             vtpv += float(np.einsum("ni,nij,nj->", d, solver.wg, d))

@@ -4,14 +4,18 @@ least-squares estimation of one scene's Eq. 16 corrections and (dx0, dy0) from i
 
 from __future__ import annotations
 
+import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Optional
 
 import numpy as np
 
 from .errors import SolverError
 from .models import SensorModel, model_kind
 from .orientation import SceneCorrection
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -24,6 +28,14 @@ class Priors:
     att_drift_sigma_degps: float = 0.01
     vel_sigma_mps: float = 0.5
     cal_sigma_px: float = 50.0
+    #: the part of the errors common to a flight line (``Scene.strip``): with one group per
+    #: scene, the scenes of a strip share an offset (at the strip's middle time) and a drift
+    #: of these sigmas, and the fields above are what each scene adds on its own (correlated
+    #: priors, :func:`sargeo.adjustment.prior_information`). 0: independent scenes.
+    strip_pos_sigma_m: float = 0.0
+    strip_pos_drift_sigma_mps: float = 0.0
+    strip_att_sigma_deg: float = 0.0
+    strip_vel_sigma_mps: float = 0.0
 
     def orientation_sigmas(self, attitude_params: bool) -> np.ndarray:
         """Sigmas in SI units (m, m/s, rad, rad/s) in ModelKind.orientation_names order."""
@@ -32,6 +44,88 @@ class Priors:
             a, ad = math.radians(self.att_sigma_deg), math.radians(self.att_drift_sigma_degps)
             return np.array(pos + [a, ad, a, ad])
         return np.array(pos + [self.vel_sigma_mps] * 3)
+
+    def strip_sigmas(self, attitude_params: bool) -> np.ndarray:
+        """The strip-common sigmas in the order of :meth:`orientation_sigmas`."""
+        pos = [self.strip_pos_sigma_m, self.strip_pos_drift_sigma_mps] * 3
+        if attitude_params:
+            a = math.radians(self.strip_att_sigma_deg)
+            return np.array(pos + [a, 0.0, a, 0.0])
+        return np.array(pos + [self.strip_vel_sigma_mps] * 3)
+
+    @property
+    def correlated(self) -> bool:
+        return any(v > 0 for v in (self.strip_pos_sigma_m, self.strip_pos_drift_sigma_mps,
+                                   self.strip_att_sigma_deg, self.strip_vel_sigma_mps))
+
+    def merged(self) -> "Priors":
+        """The same errors as independent per-scene (or per-strip group) sigmas: each field
+        the root sum of squares of its strip-common and its own part."""
+        def rss(a, b):
+            return math.hypot(a, b)
+        return replace(self, pos_sigma_m=rss(self.pos_sigma_m, self.strip_pos_sigma_m),
+                       pos_drift_sigma_mps=rss(self.pos_drift_sigma_mps,
+                                               self.strip_pos_drift_sigma_mps),
+                       att_sigma_deg=rss(self.att_sigma_deg, self.strip_att_sigma_deg),
+                       vel_sigma_mps=rss(self.vel_sigma_mps, self.strip_vel_sigma_mps),
+                       strip_pos_sigma_m=0.0, strip_pos_drift_sigma_mps=0.0,
+                       strip_att_sigma_deg=0.0, strip_vel_sigma_mps=0.0)
+
+    @classmethod
+    def from_scenes(cls, scenes, base: Optional["Priors"] = None) -> Optional["Priors"]:
+        """The priors the scenes' stated POS accuracy (``Scene.pos_accuracy``) implies, the
+        fields they do not state taken from ``base`` (default :class:`Priors`); None when no
+        scene states one. Where scenes differ, the largest sigma of each field is used.
+
+        A Doppler error df tilts the Doppler cone by lambda df / (2 |V|) rad: that is the
+        sigma of the RCD attitude angles, and lambda df / 2 m/s along the look direction
+        that of the ``rd`` velocity offset (added in quadrature to the stated velocity
+        accuracy). The split into a strip-common and a per-scene part is used only when the
+        scenes carry strips and the product states the per-scene part."""
+        base = base or cls()
+        accs = [s.pos_accuracy for s in scenes if getattr(s, "pos_accuracy", None) is not None]
+        if not accs:
+            return None
+        if len({a for a in accs}) > 1:
+            log.info("the scenes state different POS accuracies: the largest of each is used")
+
+        def worst(name):
+            vals = [getattr(a, name) for a in accs if getattr(a, name) is not None]
+            return max(vals) if vals else None
+        lam = max(s.radar.wavelength_m for s in scenes)
+        speed = min(float(np.median(np.linalg.norm(s.trajectory.velocities_mps, axis=1)))
+                    for s in scenes)
+        strips = all(s.strip for s in scenes)
+        pos, drift = worst("position_m"), worst("drift_mps")
+        spos, sdrift = worst("scene_position_m"), worst("scene_drift_mps")
+        fd, sfd, vel = worst("doppler_hz"), worst("scene_doppler_hz"), worst("velocity_mps")
+        kw = {}
+        split = strips and spos is not None
+        if split:
+            kw.update(strip_pos_sigma_m=pos, pos_sigma_m=max(spos, 1e-3))
+            if drift is not None:
+                kw.update(strip_pos_drift_sigma_mps=drift,
+                          pos_drift_sigma_mps=max(sdrift if sdrift is not None else drift, 1e-5))
+        else:
+            kw["pos_sigma_m"] = math.hypot(pos, spos or 0.0)
+            if drift is not None:
+                kw["pos_drift_sigma_mps"] = max(math.hypot(drift, sdrift or 0.0), 1e-5)
+        if fd is not None:
+            def angle_deg(f):
+                return math.degrees(lam * f / (2 * speed))
+            vel = vel if vel is not None else 0.0
+            if split and sfd is not None:
+                kw.update(strip_att_sigma_deg=angle_deg(fd), att_sigma_deg=max(angle_deg(sfd),
+                                                                                1e-5),
+                          strip_vel_sigma_mps=lam * fd / 2,
+                          vel_sigma_mps=max(math.hypot(vel, lam * sfd / 2), 1e-5))
+            else:
+                tot = math.hypot(fd, sfd or 0.0)
+                kw.update(att_sigma_deg=max(angle_deg(tot), 1e-5),
+                          vel_sigma_mps=max(math.hypot(vel, lam * tot / 2), 1e-5))
+        elif vel is not None:
+            kw["vel_sigma_mps"] = max(vel, 1e-5)
+        return replace(base, **kw)
 
 
 @dataclass(frozen=True, eq=False)

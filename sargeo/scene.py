@@ -7,6 +7,7 @@ pixel-centre based (line, column) as in SPEC section 1.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -373,6 +374,41 @@ class Attitude:
                    np.array([roll_rad]))
 
 
+@dataclass(frozen=True)
+class PosAccuracy:
+    """The navigation (POS) accuracy a product states, one sigma per east/north/up axis.
+
+    ``position_m`` and ``drift_mps`` are the error common to a flight line (an offset at the
+    strip's middle and its rate); ``scene_position_m`` and ``scene_drift_mps`` the part each
+    scene adds on its own; ``velocity_mps`` the velocity error; ``doppler_hz`` the error of the
+    annotated Doppler against the one the image was focused with, common to a strip, and
+    ``scene_doppler_hz`` its per-scene part. None where the product says nothing."""
+
+    position_m: float
+    drift_mps: Optional[float] = None
+    scene_position_m: Optional[float] = None
+    scene_drift_mps: Optional[float] = None
+    velocity_mps: Optional[float] = None
+    doppler_hz: Optional[float] = None
+    scene_doppler_hz: Optional[float] = None
+
+    FIELDS = ("position_m", "drift_mps", "scene_position_m", "scene_drift_mps", "velocity_mps",
+              "doppler_hz", "scene_doppler_hz")
+
+    def __post_init__(self):
+        for k in self.FIELDS:
+            v = getattr(self, k)
+            if v is None and k != "position_m":
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                    math.isfinite(v) and v >= 0):
+                raise InputError("scene", f"pos_accuracy.{k}", "a number >= 0", got=v)
+            object.__setattr__(self, k, float(v))
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.FIELDS if getattr(self, k) is not None}
+
+
 @dataclass(frozen=True, eq=False)
 class Scene:
     """One SAR scene: identification, radar, image grid, Doppler, trajectory and POS attitude."""
@@ -394,6 +430,9 @@ class Scene:
     #: the SICD projection geometry (:class:`sargeo.sicd.SicdGeometry`) of a SICD scene,
     #: whose projection replaces the time/range grid's
     sicd: Optional[object] = field(default=None, compare=False)
+    #: the POS accuracy the product states (:class:`PosAccuracy`), the default weights of
+    #: the POS in a block adjustment
+    pos_accuracy: Optional[PosAccuracy] = None
 
     def utc(self, times_s) -> list:
         """ISO 8601 UTC strings (nanoseconds) of times in seconds after the epoch; '' for

@@ -1,12 +1,20 @@
 """Synthetic SAR blocks with their truth (``sargeo simulate``), physically motivated rather than
 a copy of the adjuster's model.
 
-Truth: every scene images the ground by the Range-Doppler definition along its *true*
-trajectory (a straight level flight with a small non-linear wobble) with the strip's true
-Doppler, plus an azimuth timing error and a range delay per sensor. What a user gets is the POS
-trajectory: the truth displaced by a position offset and drift per strip, a smaller offset per
-scene, and a velocity bias (the POS velocities do not know the wobble either). Image
-measurements carry Gaussian noise and, optionally, blunders.
+Two error models (``Preset.error_model``):
+
+- ``motion-compensation`` (default), the airborne processing the paper describes (section 2
+  and the remark after Eq. 10): each strip is focused on a straight reference track with a
+  processing Doppler while the aircraft flies a turbulent track; the POS error is what motion
+  compensation cannot remove; the scenes deliver the reference track and an annotated Doppler
+  that is not quite the processing one (:class:`_MocoStrip`).
+- ``basic``: every scene images by Range-Doppler along its *true* trajectory (a straight level
+  flight with a small wobble) with the strip's true Doppler; the POS is the truth displaced by
+  a position offset and drift per strip, a smaller offset per scene, and a velocity bias.
+
+Both add an azimuth timing error and a range delay per sensor. Image measurements carry
+Gaussian noise and, optionally, blunders. The scenes state the injected POS sigmas in their
+``pos_accuracy``.
 """
 
 from __future__ import annotations
@@ -65,6 +73,20 @@ class Preset:
     blunder_fraction: float = 0.0
     blunder_px: tuple = (15.0, 40.0)
     sensor: str = "CASMSAR-X"
+    #: ``motion-compensation`` (default): each strip focused on a straight reference track
+    #: with the processing Doppler; ``basic``: Range-Doppler along the true track
+    error_model: str = "motion-compensation"
+    # motion-compensation only: RMS turbulence deviation of the true track from the straight
+    # nominal one, cross-track and vertical (m), and its periods (s)
+    turbulence_m: tuple = (2.0, 1.0)
+    turbulence_period_s: tuple = (15.0, 90.0)
+    # ... the slow part of the POS error (RMS m, periods s) that makes each scene's own offset
+    # and drift (instead of ``scene_offset_sigma_m`` per scene)
+    pos_wander_period_s: tuple = (90.0, 180.0)
+    # ... the error of the annotated Doppler against the processing one: common to a strip,
+    # and per scene (Hz)
+    doppler_error_hz: float = 3.0
+    scene_doppler_error_hz: float = 1.0
 
 
 PRESETS = {
@@ -92,12 +114,52 @@ def scaled(p: Preset, pixel_scale: int) -> Preset:
                    azimuth_bias_px=p.azimuth_bias_px / pixel_scale)
 
 
+ERROR_MODELS = ("motion-compensation", "basic")
+
+
 def preset(name: str, **overrides) -> Preset:
     try:
         p = PRESETS[name]
     except KeyError:
         raise InputError("PRESET", "preset", "one of " + ", ".join(PRESETS), got=name) from None
-    return replace(p, **overrides) if overrides else p
+    p = replace(p, **overrides) if overrides else p
+    if p.error_model not in ERROR_MODELS:
+        raise InputError("--error-model", "value", "one of " + ", ".join(ERROR_MODELS),
+                         got=p.error_model)
+    return p
+
+
+def _sinusoids(rng, times, rms, periods, n=3):
+    """A smooth random process per axis: ``n`` sinusoids of random period in ``periods`` and
+    phase, scaled to RMS ``rms`` per axis; values and rates (len(times), len(rms))."""
+    rms = np.atleast_1d(np.asarray(rms, dtype=float))
+    t = np.asarray(times, dtype=float)[:, None]
+    val = np.zeros((t.shape[0], rms.size))
+    rate = np.zeros_like(val)
+    for ax, r in enumerate(rms):
+        w = 2 * np.pi / rng.uniform(*periods, n)
+        ph = rng.uniform(0, 2 * np.pi, n)
+        a = r * math.sqrt(2.0 / n)
+        val[:, ax] = a * np.sin(w * t + ph).sum(1)
+        rate[:, ax] = a * (w * np.cos(w * t + ph)).sum(1)
+    return val, rate
+
+
+def pos_accuracy_of(p: Preset):
+    """The POS accuracy the simulated scenes state: the sigmas the simulator injects."""
+    from .scene import PosAccuracy
+    if p.error_model == "basic":
+        return PosAccuracy(position_m=p.pos_offset_sigma_m, drift_mps=p.pos_drift_sigma_mps,
+                           scene_position_m=p.scene_offset_sigma_m,
+                           scene_drift_mps=max(1e-3 * p.pos_drift_sigma_mps, 1e-6),
+                           velocity_mps=math.hypot(p.velocity_bias_sigma_mps,
+                                                   p.pos_drift_sigma_mps))
+    # the wander's rate: RMS of a sinusoid's derivative at the mean angular frequency
+    w = 2 * np.pi / (0.5 * sum(p.pos_wander_period_s))
+    return PosAccuracy(position_m=p.pos_offset_sigma_m, drift_mps=p.pos_drift_sigma_mps,
+                       scene_position_m=p.scene_offset_sigma_m,
+                       scene_drift_mps=p.scene_offset_sigma_m * w,
+                       doppler_hz=p.doppler_error_hz, scene_doppler_hz=p.scene_doppler_error_hz)
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,6 +199,67 @@ def _terrain(rng, p: Preset, x, y):
         s = rng.uniform(600, 2000)
         z += rng.uniform(0.5, 1.5) * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * s * s))
     return z
+
+
+class _MocoStrip:
+    """One strip under motion compensation. The aircraft flies the nominal straight line
+    plus turbulence (``turbulence_m`` RMS cross-track/vertical). The POS records that track
+    minus its error e(t): the strip's offset and drift plus a slow wander of RMS
+    ``scene_offset_sigma_m``. The processor focuses the strip on a straight reference track
+    R(t), fitted to the POS over the strip, compensating the measured deviation P(t) - R(t):
+    what it cannot compensate is the POS error, so the image is exact Range-Doppler from
+    R(t) + e(t) about R's constant velocity with the processing Doppler (the strip's). The
+    scenes deliver R(t) and its velocity, and the annotated Doppler."""
+
+    def __init__(self, rng, p: Preset, start_geo, heading, enu0, sign, offset, drift, t_mid,
+                 margin_s, si):
+        self.p, self.enu0, self.offset, self.drift, self.t_mid = p, enu0, offset, drift, t_mid
+        self.args = (math.degrees(start_geo[0]), math.degrees(start_geo[1]), p.flight_height_m,
+                     heading, p.speed_mps)
+        span = 2 * t_mid
+        t = np.arange(-margin_s - 10.0, span + margin_s + 10.0, 0.5)
+        # one random draw per strip: the turbulence (cross-track = north for east/west
+        # lines, vertical) and the POS wander, as functions evaluated at any time
+        self.turb_seed = int(rng.integers(2 ** 31))
+        self.wander_seed = int(rng.integers(2 ** 31))
+        pos = self.pos_track(t)[0]
+        # the reference track: the straight line closest to the POS over the strip
+        a = np.column_stack([np.ones_like(t), t - t_mid])
+        coef = np.linalg.lstsq(a, pos, rcond=None)[0]
+        self.r0, self.vr = coef[0], coef[1]
+        self.deviation_rms = np.sqrt(np.mean((pos - a @ coef) ** 2))
+
+    def _turbulence(self, t):
+        p = self.p
+        v, r = _sinusoids(np.random.default_rng(self.turb_seed), t, p.turbulence_m,
+                          p.turbulence_period_s)
+        z = np.zeros((len(t), 1))
+        return np.hstack([z, v[:, :1], v[:, 1:]]), np.hstack([z, r[:, :1], r[:, 1:]])
+
+    def pos_error(self, t):
+        """e(t), ENU (n, 3) metres: truth = POS + e (SPEC 6 sign)."""
+        p = self.p
+        w = _sinusoids(np.random.default_rng(self.wander_seed), t, [p.scene_offset_sigma_m] * 3,
+                       p.pos_wander_period_s)[0]
+        return self.offset + self.drift * (np.asarray(t)[:, None] - self.t_mid) + w
+
+    def pos_track(self, t):
+        """The POS positions and velocities (ECEF): the true (turbulent) track minus e."""
+        nominal, nv = synthetic.airborne_track(*self.args, t)
+        dev, rate = self._turbulence(t)
+        return (nominal + (dev - self.pos_error(t)) @ self.enu0,
+                nv + (rate - self.drift) @ self.enu0)
+
+    def scene(self, times):
+        """(truth positions, truth velocities, delivered positions, delivered velocities)."""
+        ref = self.r0 + np.outer(times - self.t_mid, self.vr)
+        vel = np.tile(self.vr, (len(times), 1))
+        return ref + self.pos_error(times) @ self.enu0, vel, ref, vel
+
+    def record(self) -> dict:
+        return {"turbulence_rms_m": [float(v) for v in self.p.turbulence_m],
+                "pos_minus_reference_rms_ecef_m": self.deviation_rms.tolist(),
+                "reference_velocity_ecef_mps": self.vr.tolist()}
 
 
 def simulate_block(p: Preset, seed: int = 0) -> Block:
@@ -210,12 +333,35 @@ def simulate_block(p: Preset, seed: int = 0) -> Block:
         sinb = p.wavelength_m * fd / (2 * p.speed_mps)
         mid_r = 0.5 * (p.near_range_m + far)
         yaw = -math.atan(mid_r * sinb / math.sqrt(mid_r ** 2 - h_above ** 2))
+        moco = p.error_model == "motion-compensation"
+        if moco:
+            track = _MocoStrip(rng, p, gs, heading, enu0, sign, strip_offset, strip_drift,
+                               t_strip_mid, margin_s, si)
+            df_strip = rng.normal(0, p.doppler_error_hz)
+            errors["strips"][strip].update(track.record(), doppler_annotation_error_hz=df_strip)
+            del errors["strips"][strip]["velocity_bias_enu_mps"]
         for j in range(p.scenes_per_strip):
             sid = f"{strip}-{j + 1:02d}"
             along = lead + j * step  # metres from the strip start to the first line
             t0 = along / p.speed_mps
             t1 = t0 + (p.lines - 1) * ati
             times = np.arange(math.floor((t0 - margin_s) * 10) / 10, t1 + margin_s, 0.1)
+            image = ImageGrid(p.lines, p.columns, t0, ati, p.near_range_m, p.range_pixel_m,
+                              p.azimuth_pixel_m)
+            att = Attitude.constant(math.radians(rng.normal(0, 0.05)),
+                                    yaw + math.radians(rng.normal(0, 0.05)))
+            if moco:
+                tpos, tvel, ppos, pvel = track.scene(times)
+                df = df_strip + rng.normal(0, p.scene_doppler_error_hz)
+                errors["scenes"][sid] = {"doppler_annotation_error_hz": df}
+                common = dict(id=sid, sensor=p.sensor, epoch=str(epoch) + "Z",
+                              radar=Radar(p.wavelength_m, "right"), image=image, strip=strip)
+                scenes.append(Scene(trajectory=Trajectory(times, ppos, pvel), attitude=att,
+                                    doppler=Doppler(p.near_range_m, np.array([fd + df])),
+                                    pos_accuracy=pos_accuracy_of(p), **common))
+                truths.append(Scene(trajectory=Trajectory(times, tpos, tvel), attitude=att,
+                                    doppler=Doppler(p.near_range_m, np.array([fd])), **common))
+                continue
             tpos, tvel = synthetic.airborne_track(
                 math.degrees(gs[0]), math.degrees(gs[1]), p.flight_height_m, heading,
                 p.speed_mps, times, wobble_m=(p.wobble_m, 0.7 * p.wobble_m),
@@ -231,14 +377,11 @@ def simulate_block(p: Preset, seed: int = 0) -> Block:
                                                     times)
             pvel = nominal_v - (strip_drift + vel_bias) @ enu0
             errors["scenes"][sid] = {"position_offset_enu_m": scene_offset.tolist()}
-            image = ImageGrid(p.lines, p.columns, t0, ati, p.near_range_m, p.range_pixel_m,
-                              p.azimuth_pixel_m)
             common = dict(id=sid, sensor=p.sensor, epoch=str(epoch) + "Z",
                           radar=Radar(p.wavelength_m, "right"), image=image,
                           doppler=Doppler(p.near_range_m, np.array([fd])), strip=strip)
-            att = Attitude.constant(math.radians(rng.normal(0, 0.05)),
-                                    yaw + math.radians(rng.normal(0, 0.05)))
-            scenes.append(Scene(trajectory=Trajectory(times, ppos, pvel), attitude=att, **common))
+            scenes.append(Scene(trajectory=Trajectory(times, ppos, pvel), attitude=att,
+                                pos_accuracy=pos_accuracy_of(p), **common))
             truths.append(Scene(trajectory=Trajectory(times, tpos, tvel), attitude=att, **common))
 
     # points: a known grid (GCP candidates and check points) and random tie points
@@ -374,17 +517,9 @@ Generated by `sargeo simulate {p.name} --seed {block.seed}`.
   with noise sx, sy, sz = {p.gcp_sigma_m} m), {p.tie_points} tie points,
   {block.meas_point.size} image measurements (measurements.csv).
 
-## Error model
+## Error model: `{p.error_model}`
 
-Truth imaging is Range-Doppler along the true trajectory (straight level flight with a
-{p.wobble_m} m cross-track / {0.7 * p.wobble_m:.3f} m vertical sinusoidal wobble) with the
-strip's true Doppler. The delivered POS trajectory (scenes/*.json) is the truth minus:
-
-- per strip: a position offset N(0, {p.pos_offset_sigma_m} m) and a drift
-  N(0, {p.pos_drift_sigma_mps} m/s) per east/north/up axis, in time from the strip middle;
-- per scene: a further offset N(0, {p.scene_offset_sigma_m} m);
-- POS velocities: the nominal (wobble-free) velocity minus the drift and a bias
-  N(0, {p.velocity_bias_sigma_mps} m/s).
+{_error_model_text(p)}
 
 Image measurements: azimuth timing error dx0 = {p.azimuth_bias_px} px and range delay
 dy0 = {p.range_bias_px} px (sensor {p.sensor}), Gaussian noise {p.sigma_px} px,
@@ -392,6 +527,39 @@ dy0 = {p.range_bias_px} px (sensor {p.sensor}), Gaussian noise {p.sigma_px} px,
 (fraction {p.blunder_fraction}). The injected values are in truth/errors.json; truth/scenes hold
 the scene metadata under which the noise-free measurements are exact (with dx0, dy0 added).
 """
+
+
+def _error_model_text(p: Preset) -> str:
+    if p.error_model == "basic":
+        return f"""Truth imaging is Range-Doppler along the true trajectory (straight level flight with a
+{p.wobble_m} m cross-track / {0.7 * p.wobble_m:.3f} m vertical sinusoidal wobble) with the
+strip's true Doppler. The delivered POS trajectory (scenes/*.json) is the truth minus:
+
+- per strip: a position offset N(0, {p.pos_offset_sigma_m} m) and a drift
+  N(0, {p.pos_drift_sigma_mps} m/s) per east/north/up axis, in time from the strip middle;
+- per scene: a further offset N(0, {p.scene_offset_sigma_m} m);
+- POS velocities: the nominal (wobble-free) velocity minus the drift and a bias
+  N(0, {p.velocity_bias_sigma_mps} m/s)."""
+    return f"""Each strip is focused with motion compensation. The aircraft flies the straight nominal
+line plus turbulence: RMS {p.turbulence_m[0]} m cross-track and {p.turbulence_m[1]} m vertical,
+three sinusoids per axis with periods of {p.turbulence_period_s[0]:g}-{p.turbulence_period_s[1]:g} s.
+The POS records that track minus its error e(t), per east/north/up axis:
+
+- per strip: an offset N(0, {p.pos_offset_sigma_m} m) at the strip middle and a drift
+  N(0, {p.pos_drift_sigma_mps} m/s);
+- a slow wander of RMS {p.scene_offset_sigma_m} m (three sinusoids, periods
+  {p.pos_wander_period_s[0]:g}-{p.pos_wander_period_s[1]:g} s), which gives each scene its own offset and
+  drift.
+
+The processor fits a straight reference track R(t) to the POS over the strip and compensates
+the measured deviation from it; what it cannot compensate is the POS error, so the image is
+exact Range-Doppler from R(t) + e(t) about R's constant velocity, with the processing Doppler
+(the strip's nominal one). The scenes (scenes/*.json) deliver R(t) and its velocity, and an
+annotated Doppler that differs from the processing one by N(0, {p.doppler_error_hz} Hz) per strip
+plus N(0, {p.scene_doppler_error_hz} Hz) per scene. Their `pos_accuracy` states these sigmas.
+The topography-dependent residual of motion compensation (the deviation times the change of
+look direction with terrain height, below 0.15 px for 2 m and 100 m of relief) is not
+simulated."""
 
 
 def block_dem(block: Block):

@@ -12,14 +12,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..scene import (Attitude, Burst, Doppler, GroundRangeRecord, ImageGrid, Radar, Scene,
-                     Trajectory)
+from ..scene import (Attitude, Burst, Doppler, GroundRangeRecord, ImageGrid, PosAccuracy, Radar,
+                     Scene, Trajectory)
 from .atomic import write_text
 
 FORMAT = "sargeo-scene/1"
 
 _TOP = {"format", "id", "strip", "sensor", "epoch", "radar", "image", "doppler", "trajectory",
-        "attitude", "raster", "radiometry"}
+        "attitude", "raster", "radiometry", "pos_accuracy"}
 _REQUIRED_TOP = {"format", "id", "sensor", "epoch", "radar", "image", "doppler", "trajectory"}
 _RADAR = ({"wavelength_m", "look_side"}, {"wavelength_m", "look_side"})
 _IMAGE_REQ = {"lines", "columns", "first_line_time_s", "line_interval_s", "near_range_m",
@@ -112,13 +112,18 @@ def scene_from_dict(d: dict, source: str = "scene") -> Scene:
             from ..radiometry import Calibration
             cal = Calibration("constant", beta0_scale=float(d["radiometry"]["beta0_scale"]),
                               source=str(source))
+        acc = None
+        if d.get("pos_accuracy") is not None:
+            _check_keys(source, d["pos_accuracy"], "pos_accuracy", set(PosAccuracy.FIELDS),
+                        {"position_m"})
+            acc = PosAccuracy(**d["pos_accuracy"])
         return Scene(
             id=d["id"], sensor=d["sensor"], epoch=_epoch(source, d["epoch"]),
             radar=Radar(**d["radar"]), image=ImageGrid(**im),
             doppler=Doppler(**d["doppler"]),
             trajectory=Trajectory(tr["times_s"], tr["positions_m"], tr["velocities_mps"]),
             attitude=attitude, strip=d.get("strip"), raster=d.get("raster"), source=str(source),
-            calibration=cal)
+            calibration=cal, pos_accuracy=acc)
     except InputError as exc:
         if exc.source == "scene":
             raise InputError(source, exc.field, exc.expected, exc.got) from None
@@ -188,6 +193,8 @@ def scene_to_dict(scene: Scene) -> dict:
                          "roll_deg": np.degrees(a.roll_rad).tolist()}
     if scene.raster is not None:
         d["raster"] = scene.raster
+    if scene.pos_accuracy is not None:
+        d["pos_accuracy"] = scene.pos_accuracy.to_dict()
     cal = scene.calibration
     if cal is not None and cal.kind == "constant":
         d["radiometry"] = {"beta0_scale": cal.beta0_scale}
