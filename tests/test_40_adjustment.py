@@ -152,13 +152,15 @@ def test_adjustment_beats_pos_and_more_gcps_help(block):
     assert check["9"] < check["1"] < pos_plane
 
 
+@pytest.mark.parametrize("priors", ["independent", "strip-correlated"])
 @pytest.mark.parametrize("band_bytes", [1 << 30, 0], ids=["banded", "sparse-lu"])
-def test_large_block_solvers_match_dense(block, monkeypatch, band_bytes):
+def test_large_block_solvers_match_dense(block, monkeypatch, band_bytes, priors):
     """Large blocks solve the reduced system by banded Cholesky after reverse Cuthill-McKee
     (or, when the band is too wide, sparse LU); on a small block every path gives the dense
     solution, and the banded path the dense path's precisions (Takahashi's band of the
-    inverse with the calibration border)."""
-    opts = adjustment.AdjustmentOptions(self_calibration=True, priors=POS, robust=False)
+    inverse with the calibration border); with priors correlated within strips too."""
+    pri = POS if priors == "independent" else Priors.from_scenes(block.scenes)
+    opts = adjustment.AdjustmentOptions(self_calibration=True, priors=pri, robust=False)
     dense = adjustment.adjust(problem_of(block, "5"), opts)
     monkeypatch.setattr(adjustment, "DENSE_LIMIT", 0)
     monkeypatch.setattr(adjustment, "BAND_BYTES", band_bytes)
