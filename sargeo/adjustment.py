@@ -244,6 +244,20 @@ def prior_information(lay: "_Layout", scenes, priors) -> None:
     lay.prior_blocks = (uniq // (n_o // nc), uniq % (n_o // nc), blocks)
 
 
+def _look_classes(scenes) -> np.ndarray:
+    """Per scene: True when its horizontal look direction (at the middle of its trajectory)
+    points within 90 degrees of the first scene's, False for the opposite look."""
+    looks = []
+    for sc in scenes:
+        k = len(sc.trajectory.times_s) // 2
+        pos, vel = sc.trajectory.positions_m[k], sc.trajectory.velocities_mps[k]
+        up = pos / np.linalg.norm(pos)
+        right = np.cross(vel, up)
+        looks.append(right if sc.radar.look_side == "right" else -right)
+    looks = np.array(looks)
+    return looks @ looks[0] > 0
+
+
 def _ground_weight(known_ecef, sigma_enu):
     """(n, 3, 3) ECEF weight matrices of published coordinates with ENU sigmas."""
     g = geodetic(known_ecef)
@@ -337,6 +351,7 @@ class _Solver:
         self._cols = np.zeros((problem.meas_point.size, ncol), dtype=np.int64)
         for s, idx in enumerate(self.by_scene):
             self._cols[idx] = self.lay.columns(s)
+        self.look_east = _look_classes(problem.scenes)
         ctrl = problem.control
         self.ctrl_idx = np.flatnonzero(ctrl)
         self.wg = (_ground_weight(problem.known_ecef[ctrl], problem.known_sigma_enu[ctrl])
@@ -704,6 +719,7 @@ class _Run:
         self.used, self.active = used, active
         self.used0 = used.copy()
         self.rejected = np.zeros(n_meas, dtype=bool)
+        self.model_error = []
         self.state = {"x": np.zeros(self.lay.n), "pts": pts, "weights": np.ones(n_meas),
                       "it": 0, "factors": None, "lin": None, "reason": "", "phase": ""}
 
@@ -783,16 +799,99 @@ class _Run:
         self.used[:] = base & ((cnt >= 2) | (p.control & (cnt >= 1)))
         self.active &= self.used[p.meas_point]
 
+    def systematic(self) -> list:
+        """The systematic-pattern test, run on the least-squares residuals before any
+        rejection: per sensor and image component, the residuals at control points. A model
+        that misses a systematic error (an unmodelled range delay, a timing offset) lets the
+        free tie points absorb it, and it surfaces at the control points, which cannot move,
+        as residuals of one sign and similar size. Blunders are rare and of random sign, so
+        the median of the control rays stays near 0 with them. A pattern is reported where
+        at least 4 control rays have a median beyond 4 of its standard errors
+        (1.2533 sigma / sqrt(n)) and 0.5 sigma, with 75 % of the rays of its sign."""
+        p, lay = self.p, self.lay
+        vx, vy = self.state["lin"][0], self.state["lin"][1]
+        ctrl = self.active & p.control[p.meas_point]
+        found = []
+        for si, name, look, rows in self._pattern_groups(ctrl):
+            if rows.size < 4:
+                continue
+            for comp, v in (("line", vx), ("column", vy)):
+                u = v[rows] / p.meas_sigma[rows]
+                med = float(np.median(u))
+                se = 1.2533 / math.sqrt(rows.size)
+                same = float(np.mean(np.sign(u) == np.sign(med)))
+                if abs(med) > max(4 * se, 0.5) and same >= 0.75:
+                    found.append({"sensor": name, "look": look, "component": comp,
+                                  "control_rays": int(rows.size),
+                                  "median_px": float(np.median(v[rows])),
+                                  "median_sigma": med, "same_sign": same})
+        return found
+
+    def _pattern_groups(self, mask):
+        """(sensor index, sensor, look direction name, rows of ``mask``) per sensor and look
+        direction: a wrong model errs alike for rays of one sensor looking one way."""
+        p, lay = self.p, self.lay
+        sensor = lay.scene_cal[p.meas_scene]
+        look = self.solver.look_east[p.meas_scene]
+        for si, name in enumerate(lay.sensors):
+            for cls, label in ((True, "as the first scene"), (False, "opposite")):
+                yield si, name, label, np.flatnonzero(mask & (sensor == si) & (look == cls))
+
+    def _pattern(self, found):
+        """(n_meas, 2) the systematic part of each control ray's residual (px), 0 elsewhere,
+        and (n_meas, 2) the spread of the control rays about it (in sigmas, robust: 1.4826
+        MAD; 0 elsewhere): a wrong model strains the control unevenly across the block, so
+        a control ray is a blunder only when it stands out of that spread."""
+        p = self.p
+        off = np.zeros((p.meas_point.size, 2))
+        spread = np.zeros((p.meas_point.size, 2))
+        ctrl = p.control[p.meas_point]
+        vs = (self.state["lin"][0], self.state["lin"][1])
+        groups = {(name, look): rows for _, name, look, rows in self._pattern_groups(ctrl)}
+        for f in found:
+            rows = groups[f["sensor"], f["look"]]
+            c = 0 if f["component"] == "line" else 1
+            u = (vs[c][rows] - f["median_px"]) / p.meas_sigma[rows]
+            off[rows, c] = f["median_px"]
+            spread[rows, c] = 1.4826 * np.median(np.abs(u))
+            f["spread_sigma"] = float(spread[rows[0], c])
+        return off, spread
+
+    def _last_cross_rays(self) -> np.ndarray:
+        """Mask of active rays that are the last ray of their look direction at a point that
+        has rays from the opposite direction: removing one takes the point's intersection
+        from two directions down to one."""
+        p = self.p
+        look = self.solver.look_east[p.meas_scene]
+        a = self.active
+        n = len(p.point_ids)
+        east = np.bincount(p.meas_point[a & look], minlength=n)
+        west = np.bincount(p.meas_point[a & ~look], minlength=n)
+        mine = np.where(look, east[p.meas_point], west[p.meas_point])
+        other = np.where(look, west[p.meas_point], east[p.meas_point])
+        return a & (mine == 1) & (other >= 1)
+
     def reject(self, converged: bool) -> bool:
         """Rejection rounds: one ray per point whose normalized residual exceeds the
-        threshold, chosen by leave-one-out, until none does (at most 20 rounds)."""
+        threshold, chosen by leave-one-out, until none does (at most 20 rounds). Control
+        rays are tested net of the systematic pattern (:meth:`systematic`): residuals of a
+        wrong model are not blunders. A point's last ray from one look direction goes only
+        if its residual passes twice the threshold: it alone gives the point its second
+        direction, so only a gross error justifies losing it."""
         p, opts = self.p, self.opts
         rounds = 0
+        found = self.systematic() if converged else []
+        self.model_error = found
+        pattern, spread = self._pattern(found)
         while converged and rounds < 20:
             vx, vy = self.state["lin"][0], self.state["lin"][1]
             s0r = self._robust_sigma0()
-            norm = np.maximum(np.abs(vx), np.abs(vy)) / p.meas_sigma / s0r
-            bad = np.flatnonzero(self.active & (norm > opts.reject_threshold))
+            scale = np.maximum(spread, s0r) * p.meas_sigma[:, None]
+            norm = np.maximum(np.abs(vx - pattern[:, 0]) / scale[:, 0],
+                              np.abs(vy - pattern[:, 1]) / scale[:, 1])
+            limit = np.where(self._last_cross_rays(), 2 * opts.reject_threshold,
+                             opts.reject_threshold)
+            bad = np.flatnonzero(self.active & (norm > limit))
             if bad.size == 0:
                 break
             rounds += 1
@@ -801,6 +900,9 @@ class _Run:
             # ray)
             worst = _leave_one_out(self.solver, self.state["x"], self.state["pts"],
                                    self.active, np.unique(p.meas_point[bad]), norm)
+            worst = worst[norm[worst] > limit[worst]]
+            if worst.size == 0:
+                break
             self.rejected[worst] = True
             self.active[worst] = False
             self._update_used(self.used.copy())
@@ -877,6 +979,10 @@ class _Run:
                  # Gauss-Newton solution with the robust rounds, statistics and precisions
                  "seconds": {"intersection": clock[1] - clock[0], "solve": clock[2] - clock[1],
                              "precision": time.perf_counter() - clock[2]}}
+        if self.model_error:
+            stats["model_error"] = {"message": _model_error_message(self.model_error, sigma0,
+                                                                    opts.self_calibration),
+                                    "patterns": self.model_error}
         return AdjustmentResult(orientation, pts_out, point_sd, vx_all, vy_all, self.rejected,
                                 used, sigma0, it_total, converged, reason, stats)
 
@@ -907,6 +1013,16 @@ class _Run:
             cov = adjustment_kernels.point_covariance(c, ca, order, starts, vinv, sinv, *band_args)
             point_sd = _enu_sd(cov, pts, self.used, sigma0)
         return sd_x, point_sd
+
+
+def _model_error_message(found, sigma0: float, self_calibration: bool) -> str:
+    parts = [f"{f['component']} {f['median_px']:+.2f} px (median of {f['control_rays']} "
+             f"control rays of {f['sensor']} looking {f['look']})" for f in found]
+    hint = ("check the control coordinates (datum, geoid) and the scenes' timing and range "
+            "annotations" if self_calibration else "try --self-calibration")
+    return (f"sigma0 {sigma0:.2f}: the residuals at control points share a systematic offset, "
+            f"{'; '.join(parts)}: the model misses a systematic error, and these rays were "
+            f"not rejected for it; {hint}")
 
 
 def _leave_one_out(solver, x, pts, active, flagged, norm, iterations=5):

@@ -129,6 +129,8 @@ def summary_table(rep: dict) -> str:
         d = rep[name]
         lines.append(f"{name:10}{d['count']:>7}{f(d, 'rms_plane_m'):>13}{f(d, 'rms_height_m'):>14}"
                      f"{f(d, 'max_plane_m'):>13}{f(d, 'max_height_m'):>14}")
+    if rep.get("model_error"):
+        lines.append(rep["model_error"]["message"])
     for k, c in rep["calibration"].items():
         sdx = "-" if c["sd_dx0_px"] is None else f"{c['sd_dx0_px']:.3f}"
         sdy = "-" if c["sd_dy0_px"] is None else f"{c['sd_dy0_px']:.3f}"

@@ -209,3 +209,44 @@ def test_free_net_with_the_stated_priors_is_not_worse_than_the_pos(seed):
         assert res.converged
         free = check_rms(b, res.points_ecef, b.known & res.used_points)
         assert free[0] <= pos[0] and free[1] <= pos[1], (selfcal, free, pos)
+
+
+TIGHT = Priors(pos_sigma_m=0.2, pos_drift_sigma_mps=0.05, att_sigma_deg=0.1,
+               att_drift_sigma_degps=0.01, cal_sigma_px=20.0)
+
+
+def _check(b, res, prob):
+    chk = b.known & ~prob.control & res.used_points
+    return check_rms(b, res.points_ecef, chk)
+
+
+@pytest.mark.parametrize("error_model", ["basic", "motion-compensation"])
+def test_robust_estimation_recognises_model_error_and_still_catches_blunders(error_model):
+    """The 12-scene block, its 9.2 px range delay adjusted without self-calibration under a
+    tight POS prior: the model misses a systematic error. The robust default must give the
+    least-squares check RMS (within 10 %) and name the model error instead of rejecting the
+    strained control rays; on the same block with 3 % blunders it still catches >= 90 % of
+    them with <= 1 % false rejections."""
+    b = simulate.simulate_block(simulate.preset("small", error_model=error_model), seed=7)
+    prob = problem_of(b, "5")
+
+    def opts(robust):
+        return adjustment.AdjustmentOptions(priors=TIGHT, robust=robust)
+    plain = adjustment.adjust(prob, opts(False))
+    robust = adjustment.adjust(prob, opts(True))
+    assert plain.sigma0 > 1.2
+    for a, r in zip(_check(b, plain, prob), _check(b, robust, prob)):
+        assert r <= 1.1 * a
+    msg = robust.statistics["model_error"]["message"]
+    assert "systematic" in msg and "--self-calibration" in msg
+    # with self-calibration and the stated POS priors the model is right: nothing to say
+    right = adjustment.adjust(prob, adjustment.AdjustmentOptions(
+        self_calibration=True, priors=Priors.from_scenes(b.scenes)))
+    assert "model_error" not in right.statistics and right.sigma0 < 1.1
+    dirty = simulate.simulate_block(simulate.preset("small", error_model=error_model,
+                                                    blunder_fraction=0.03), seed=7)
+    res = adjustment.adjust(problem_of(dirty, "5"), opts(True))
+    bl = dirty.meas_blunder
+    assert bl.sum() > 20
+    assert res.rejected[bl].mean() >= 0.9
+    assert res.rejected[~bl].mean() <= 0.01
