@@ -1,6 +1,7 @@
 """Block adjustment timing on the simulated `dengfeng` block (99 scenes, ~5,000 tie points).
 
-    python benchmarks/bench_adjust.py [--tie-points 5000] [--strips-scale 1]
+    python benchmarks/bench_adjust.py [--tie-points 5000] [--error-model motion-compensation]
+                                      [--priors fixed|scenes] [--large]
 
 Prints the simulation time, the adjustment wall time (initial intersection, Gauss-Newton with
 Schur complement, robust rounds, precisions) and the time per Gauss-Newton iteration.
@@ -23,13 +24,19 @@ def main():
     ap.add_argument("--large", action="store_true",
                     help="a 1,000-scene block (25 strips x 40 scenes, 30 km) with 100,000 tie "
                          "points instead of dengfeng")
+    ap.add_argument("--error-model", default="motion-compensation",
+                    choices=["motion-compensation", "basic"])
+    ap.add_argument("--priors", default="fixed", choices=["fixed", "scenes"],
+                    help="fixed: 5 m, 0.05 m/s, 0.1 deg per scene; scenes: the scenes' stated "
+                         "accuracy (priors correlated within strips)")
     a = ap.parse_args()
     t0 = time.perf_counter()
     if a.large:
         p = simulate.preset("dengfeng", east_strips=13, west_strips=12, scenes_per_strip=40,
-                            area_m=30000.0, tie_points=100000, known_grid=15)
+                            area_m=30000.0, tie_points=100000, known_grid=15,
+                            error_model=a.error_model)
     else:
-        p = simulate.preset("dengfeng", tie_points=a.tie_points)
+        p = simulate.preset("dengfeng", tie_points=a.tie_points, error_model=a.error_model)
     b = simulate.simulate_block(p, a.seed)
     t_sim = time.perf_counter() - t0
     n_p = len(b.point_ids)
@@ -42,6 +49,8 @@ def main():
                                    np.full(b.meas_point.size, 0.5))
     priors = Priors(pos_sigma_m=5.0, pos_drift_sigma_mps=0.05, att_sigma_deg=0.1,
                     att_drift_sigma_degps=0.01, cal_sigma_px=20.0)
+    if a.priors == "scenes":
+        priors = Priors.from_scenes(b.scenes)
     if a.large:  # compile (or load) the large-block kernels on a small block first
         small = simulate.simulate_block(simulate.preset("small"), 1)
         limit, adjustment.DENSE_LIMIT = adjustment.DENSE_LIMIT, 0
