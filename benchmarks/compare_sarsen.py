@@ -214,7 +214,8 @@ def main():
     # the annotation's mid-swath incidence, as sarsen's reader takes it
     import xml.etree.ElementTree as ET
     root = ET.parse(FIXTURE).getroot()
-    scene_incidence_mid = float(root.find("imageAnnotation/imageInformation/incidenceAngleMidSwath").text)
+    scene_incidence_mid = float(root.find(
+        "imageAnnotation/imageInformation/incidenceAngleMidSwath").text)
     m = SensorModel(full, "rd")
     c = image_to_ground(m, [full.image.lines / 2], [full.image.columns / 2], height=100.0).ecef
     lon, lat, _ = from_ecef(c)

@@ -73,6 +73,9 @@ def add_arguments(p):
                    help="pixel values: the input's digital numbers (default), calibrated "
                         "beta0/sigma0/gamma0 (power, on the ellipsoid as the product defines "
                         "them), or terrain-flattened gamma0 (README, 'Radiometry')")
+    p.add_argument("--noise-removal", action="store_true",
+                   help="with --radiometry: subtract the product's thermal noise "
+                        "(Sentinel-1 noise annotation) from |DN|^2 before calibrating")
     p.add_argument("--db", action="store_true",
                    help="write 10 log10 of the power (after all averaging in linear power)")
     p.add_argument("--multilook", action="store_true",
@@ -167,7 +170,8 @@ def run(args) -> int:
     from sargeo.ortho import OrthoOptions
     # validated now (tile size, layers, choices): before any work
     options = OrthoOptions(args.resampling, layers, args.amplitude, args.multilook, args.exact,
-                           args.tile_size, args.compress, args.radiometry, args.db)
+                           args.tile_size, args.compress, args.radiometry, args.db,
+                           args.noise_removal)
     if mosaic_layers and args.mosaic is None:
         raise InputError("--layers", "source", "--mosaic (source is a mosaic layer)")
     # outputs first: fail before any work
@@ -223,6 +227,12 @@ def _run(args, paths, options, mosaic_layers, remote) -> int:
             if m.scene.sicd is not None and args.radiometry == "gamma0-rtc":
                 raise InputError(m.scene.source, "--radiometry", "dn, beta0, sigma0 or gamma0 "
                                  "for a SICD (terrain flattening of SICD is not done yet)")
+        if args.noise_removal:
+            for m in models:
+                if m.scene.calibration is None or m.scene.calibration.noise is None:
+                    raise InputError(m.scene.source or m.scene.id, "noise annotation",
+                                     "a thermal noise annotation for --noise-removal "
+                                     "(Sentinel-1: annotation/calibration/noise-*.xml)")
         for m in models:
             if m.scene.calibration is None:
                 log.warning("%s has no calibration: %s computed from |DN|^2 as beta0 "
@@ -327,8 +337,10 @@ def _radiometry_tag(args, models) -> str:
     text = {"beta0": "beta0", "sigma0": "sigma0 on the ellipsoid",
             "gamma0": "gamma0 on the ellipsoid",
             "gamma0-rtc": "terrain-flattened gamma0 (beta0 A_beta / A_gamma, Small 2011)"}[q]
+    noise = ("; thermal noise subtracted (Sentinel-1 noise annotation: range x azimuth "
+             "noise vectors, |DN|^2 - N before calibration)" if args.noise_removal else "")
     return (f"{text}, power{', dB' if args.db else ''}; from "
-            + "; ".join(how[c] for c in sorted(cals)))
+            + "; ".join(how[c] for c in sorted(cals)) + noise)
 
 
 def _single(args, model, raster, dem, grid, options, tags) -> int:

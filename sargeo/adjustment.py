@@ -808,11 +808,11 @@ class _Run:
         the median of the control rays stays near 0 with them. A pattern is reported where
         at least 4 control rays have a median beyond 4 of its standard errors
         (1.2533 sigma / sqrt(n)) and 0.5 sigma, with 75 % of the rays of its sign."""
-        p, lay = self.p, self.lay
+        p = self.p
         vx, vy = self.state["lin"][0], self.state["lin"][1]
         ctrl = self.active & p.control[p.meas_point]
         found = []
-        for si, name, look, rows in self._pattern_groups(ctrl):
+        for _, name, look, rows in self._pattern_groups(ctrl):
             if rows.size < 4:
                 continue
             for comp, v in (("line", vx), ("column", vy)):

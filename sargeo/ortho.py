@@ -414,13 +414,15 @@ def _align(a, b, f, n):
 
 
 def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
-               multilook=False, budget: int = 1 << 24, power=None):
+               multilook=False, budget: int = 1 << 24, power=None, noise=None):
     """Resample ``bands`` of the open rasterio dataset ``src`` at (line, col) (pixel-centre
     based); returns (n_bands, rows, cols), NaN where line is NaN.
 
     With ``power`` (a function of source rows and columns, pixel-centre based, giving the
     (rows, cols) calibration factor F) the source pixels become F |DN|^2 before anything
-    else, so that averaging and interpolation happen in linear power.
+    else, so that averaging and interpolation happen in linear power; with ``noise`` too (the
+    same kind of function giving the thermal noise power N) they become F (|DN|^2 - N),
+    negative where the noise exceeds the signal (an unbiased estimate: averages stay right).
 
     The source window a block needs is read at full resolution; a block whose window would
     exceed ``budget`` pixels is split in four (memory stays bounded, geolocation stays exact).
@@ -454,7 +456,7 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
         for rs in (slice(0, h2), slice(h2, None)):
             for cs in (slice(0, w2), slice(w2, None)):
                 out[:, rs, cs] = remap_tile(src, bands, line[rs, cs], col[rs, cs], resampling,
-                                            amplitude, multilook, budget, power)
+                                            amplitude, multilook, budget, power, noise)
         return out
     # whole multiples of the averaging factor, so every averaged pixel is an f x f box
     r0, r1, fr = _align(r0, r1, fr, src.height)
@@ -465,6 +467,8 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
         data = _read_window(src, bands, r0, r1, c0, c1, 1, 1)
         data = (data.real.astype(np.float64) ** 2 + (data.imag.astype(np.float64) ** 2
                                                     if np.iscomplexobj(data) else 0.0))
+        if noise is not None:
+            data -= noise(np.arange(r0, r1), np.arange(c0, c1))[None]
         data *= power(np.arange(r0, r1), np.arange(c0, c1))[None]
         if fr > 1 or fc > 1:
             nb_, h_, w_ = data.shape
@@ -561,9 +565,14 @@ class OrthoOptions:
     compress: str = "deflate"
     radiometry: str = "dn"
     db: bool = False
+    #: subtract the product's thermal noise (Sentinel-1 noise annotation) from |DN|^2 first
+    noise_removal: bool = False
 
     def __post_init__(self):
         from .radiometry import QUANTITIES
+        if self.noise_removal and self.radiometry == "dn":
+            raise InputError("--noise-removal", "--radiometry",
+                             "beta0, sigma0, gamma0 or gamma0-rtc with it")
         if self.radiometry not in QUANTITIES:
             raise InputError("--radiometry", "value", "one of " + ", ".join(QUANTITIES),
                              got=self.radiometry)
@@ -792,8 +801,15 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
         else:
             def power(r, c):
                 return cal.factor(base, r, c)
+    noise = None
+    if options.noise_removal:
+        if cal is None or cal.noise is None:
+            raise InputError(model.scene.source or model.scene.id, "noise annotation",
+                             "a thermal noise annotation for --noise-removal (Sentinel-1: "
+                             "annotation/calibration/noise-*.xml)")
+        noise = cal.noise.power
     img = remap_tile(src, bands, line, col, options.resampling, options.amplitude,
-                     options.multilook, power=power)
+                     options.multilook, power=power, noise=noise)
     if q in ("sigma0", "gamma0") and not (cal is not None and cal.defines(q)):
         cos_e = ellipsoid_incidence_cos(model, grid, tile, dem, line, col)
         sin_e = np.sqrt(np.clip(1.0 - cos_e ** 2, 0.0, 1.0))
@@ -831,14 +847,15 @@ def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, ou
                  tile_size: int = 512, tags: Optional[dict] = None, multilook: bool = False,
                  exact: bool = False, compress: str = "deflate",
                  progress: Optional[Callable] = None, radiometry: str = "dn",
-                 db: bool = False) -> OrthoSummary:
+                 db: bool = False, noise_removal: bool = False) -> OrthoSummary:
     """Write the orthoimage of ``raster_path`` on ``grid`` to ``out_path`` as a Cloud
     Optimized GeoTIFF (tiled, overviews, NaN nodata), atomically. ``layers``: extra bands
     ``lut`` (line and column), ``incidence`` (local incidence angle, deg) and ``mask``
-    (layover/shadow); ``radiometry`` and ``db`` as :class:`OrthoOptions`. The same tile
+    (layover/shadow); ``radiometry``, ``db`` and ``noise_removal`` as :class:`OrthoOptions`.
+    The same tile
     computation as the block production (:mod:`sargeo.production`), run in this process."""
     from .production import single_scene_ortho
     options = OrthoOptions(resampling, tuple(layers), amplitude, multilook, exact, tile_size,
-                           compress, radiometry, db)
+                           compress, radiometry, db, noise_removal)
     return single_scene_ortho(model, raster_path, dem, grid, out_path, options, tags or {},
                               progress)

@@ -531,25 +531,26 @@ the scene metadata under which the noise-free measurements are exact (with dx0, 
 
 def _error_model_text(p: Preset) -> str:
     if p.error_model == "basic":
-        return f"""Truth imaging is Range-Doppler along the true trajectory (straight level flight with a
-{p.wobble_m} m cross-track / {0.7 * p.wobble_m:.3f} m vertical sinusoidal wobble) with the
-strip's true Doppler. The delivered POS trajectory (scenes/*.json) is the truth minus:
+        return f"""Truth imaging is Range-Doppler along the true trajectory (straight level flight
+with a {p.wobble_m} m cross-track / {0.7 * p.wobble_m:.3f} m vertical sinusoidal wobble) with
+the strip's true Doppler. The delivered POS trajectory (scenes/*.json) is the truth minus:
 
 - per strip: a position offset N(0, {p.pos_offset_sigma_m} m) and a drift
   N(0, {p.pos_drift_sigma_mps} m/s) per east/north/up axis, in time from the strip middle;
 - per scene: a further offset N(0, {p.scene_offset_sigma_m} m);
 - POS velocities: the nominal (wobble-free) velocity minus the drift and a bias
   N(0, {p.velocity_bias_sigma_mps} m/s)."""
-    return f"""Each strip is focused with motion compensation. The aircraft flies the straight nominal
-line plus turbulence: RMS {p.turbulence_m[0]} m cross-track and {p.turbulence_m[1]} m vertical,
-three sinusoids per axis with periods of {p.turbulence_period_s[0]:g}-{p.turbulence_period_s[1]:g} s.
+    t0, t1 = p.turbulence_period_s
+    w0, w1 = p.pos_wander_period_s
+    return f"""Each strip is focused with motion compensation. The aircraft flies the straight
+nominal line plus turbulence: RMS {p.turbulence_m[0]} m cross-track and {p.turbulence_m[1]} m
+vertical, three sinusoids per axis with periods of {t0:g}-{t1:g} s.
 The POS records that track minus its error e(t), per east/north/up axis:
 
 - per strip: an offset N(0, {p.pos_offset_sigma_m} m) at the strip middle and a drift
   N(0, {p.pos_drift_sigma_mps} m/s);
-- a slow wander of RMS {p.scene_offset_sigma_m} m (three sinusoids, periods
-  {p.pos_wander_period_s[0]:g}-{p.pos_wander_period_s[1]:g} s), which gives each scene its own offset and
-  drift.
+- a slow wander of RMS {p.scene_offset_sigma_m} m (three sinusoids, periods {w0:g}-{w1:g} s),
+  which gives each scene its own offset and drift.
 
 The processor fits a straight reference track R(t) to the POS over the strip and compensates
 the measured deviation from it; what it cannot compensate is the POS error, so the image is

@@ -13,7 +13,7 @@ All ESA-specific conventions live here (see ``shared/fixtures/sentinel1/README.m
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +79,53 @@ def calibration_path(annotation) -> Path:
     in the same folder (SAFE layout)."""
     a = Path(annotation)
     return a.parent / "calibration" / f"calibration-{a.name}"
+
+
+def noise_path(annotation) -> Path:
+    """The noise annotation of a product annotation: ``calibration/noise-<name>``."""
+    a = Path(annotation)
+    return a.parent / "calibration" / f"noise-{a.name}"
+
+
+def read_noise(path):
+    """ESA's thermal noise annotation as a :class:`sargeo.radiometry.NoiseLut`: the range
+    vectors (``noiseRangeVectorList/noiseRangeVector``: line, pixel, noiseRangeLut; before
+    IPF 2.9 ``noiseVectorList/noiseVector`` with noiseLut) and the azimuth blocks
+    (``noiseAzimuthVectorList/noiseAzimuthVector``: first/last azimuth line and range
+    sample, line, noiseAzimuthLut)."""
+    from ..radiometry import NoiseBlock, NoiseLut
+    doc = _Doc(path, "noise")
+    nodes = doc.root.findall("noiseRangeVectorList/noiseRangeVector")
+    tag, list_tag = "noiseRangeLut", "noiseRangeVector"
+    if not nodes:
+        nodes = doc.root.findall("noiseVectorList/noiseVector")
+        tag, list_tag = "noiseLut", "noiseVector"
+    if not nodes:
+        raise InputError(path, "noiseRangeVectorList", "at least one noise range vector")
+    lines = np.array([doc.float("line", n) for n in nodes])
+    pixels = [doc.floats("pixel", n) for n in nodes]
+    values = [doc.floats(tag, n) for n in nodes]
+    for k, (p, v) in enumerate(zip(pixels, values)):
+        if p.size < 1 or np.any(np.diff(p) <= 0):
+            raise InputError(path, f"{list_tag}[{k}]/pixel", "increasing pixels")
+        if v.size != p.size or not np.all(np.isfinite(v)) or np.any(v < 0):
+            raise InputError(path, f"{list_tag}[{k}]/{tag}",
+                             f"{p.size} values >= 0, one per pixel")
+    if np.any(np.diff(lines) <= 0):
+        raise InputError(path, f"{list_tag}/line", "increasing lines")
+    blocks = []
+    for k, n in enumerate(doc.root.findall("noiseAzimuthVectorList/noiseAzimuthVector")):
+        bl = doc.floats("line", n)
+        bv = doc.floats("noiseAzimuthLut", n)
+        if bl.size < 1 or bv.size != bl.size or np.any(np.diff(bl) <= 0) or not np.all(
+                np.isfinite(bv)) or np.any(bv < 0):
+            raise InputError(path, f"noiseAzimuthVector[{k}]/noiseAzimuthLut",
+                             "one value >= 0 per increasing line")
+        blocks.append(NoiseBlock(int(doc.float("firstAzimuthLine", n)),
+                                 int(doc.float("lastAzimuthLine", n)),
+                                 int(doc.float("firstRangeSample", n)),
+                                 int(doc.float("lastRangeSample", n)), bl, bv))
+    return NoiseLut(lines, pixels, values, tuple(blocks), source=str(path))
 
 
 def measurement_path(annotation):
@@ -185,9 +232,12 @@ def read_scene(path) -> Scene:
                       ground_pixel_m=ground_pixel, bursts=bursts)
     mission = doc.text("adsHeader/missionId")
     scene_id = Path(path).stem
+    # errors in the calibration and noise files name those files
+    cal_file = calibration_path(path)
+    cal = read_calibration(cal_file) if cal_file.exists() else None
+    if cal is not None and noise_path(path).exists():
+        cal = replace(cal, noise=read_noise(noise_path(path)))
     try:
-        cal_file = calibration_path(path)
-        cal = read_calibration(cal_file) if cal_file.exists() else None
         meas = measurement_path(path)
         return Scene(id=scene_id, sensor=f"{mission}-{swath}", epoch=str(epoch) + "Z",
                      radar=Radar(SPEED_OF_LIGHT / f0, "right"), image=image,
