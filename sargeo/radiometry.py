@@ -158,46 +158,111 @@ from . import _kernel_cache  # noqa: E402,F401 - the kernel cache, before any ke
 
 
 @nb.njit(cache=True, nogil=True)
-def _clip(xs, ys, n, edge, value, keep_below, ox, oy):
-    """Sutherland-Hodgman: the polygon (xs, ys)[:n] cut by the line x = value (edge 0) or
-    y = value (edge 1), keeping the side below (keep_below) or above; into (ox, oy)."""
-    m = 0
-    for i in range(n):
-        j = (i + 1) % n
-        ai = xs[i] if edge == 0 else ys[i]
-        aj = xs[j] if edge == 0 else ys[j]
-        in_i = ai <= value if keep_below else ai >= value
-        in_j = aj <= value if keep_below else aj >= value
-        if in_i:
-            ox[m] = xs[i]
-            oy[m] = ys[i]
-            m += 1
-        if in_i != in_j:
-            f = (value - ai) / (aj - ai)
-            ox[m] = xs[i] + f * (xs[j] - xs[i])
-            oy[m] = ys[i] + f * (ys[j] - ys[i])
-            m += 1
-    return m
+def _cells(acc, r, xa, xb, d):
+    """A piece of edge inside row r of the accumulation buffer, x from xa to xb
+    (0 <= x <= ncols, cell i spans [i, i + 1)), of signed height d: the area it leaves to
+    its right in each cell it crosses, and the rest of d in the next cell, so that the
+    prefix sum along the row carries d to every cell farther right."""
+    if xa > xb:
+        xa, xb = xb, xa
+    x0i = int(math.floor(xa))
+    if xb <= x0i + 1:
+        xmf = 0.5 * (xa + xb) - x0i
+        acc[r, x0i] += d * (1.0 - xmf)
+        acc[r, x0i + 1] += d * xmf
+        return
+    s = 1.0 / (xb - xa)
+    x0f = xa - x0i
+    a0 = 0.5 * s * (1.0 - x0f) ** 2
+    x1i = int(math.ceil(xb))
+    x1f = xb - x1i + 1.0
+    am = 0.5 * s * x1f * x1f
+    acc[r, x0i] += d * a0
+    if x1i == x0i + 2:
+        acc[r, x0i + 1] += d * (1.0 - a0 - am)
+    else:
+        a1 = s * (1.5 - x0f)
+        acc[r, x0i + 1] += d * (a1 - a0)
+        for xi in range(x0i + 2, x1i - 1):
+            acc[r, xi] += d * s
+        a2 = a1 + (x1i - x0i - 3) * s
+        acc[r, x1i - 1] += d * (1.0 - a2 - am)
+    acc[r, x1i] += d * am
 
 
 @nb.njit(cache=True, nogil=True)
-def _polygon_area(xs, ys, n):
-    s = 0.0
-    for q in range(n):
-        p = (q + 1) % n
-        s += xs[q] * ys[p] - xs[p] * ys[q]
-    return abs(0.5 * s)
+def _piece(acc, r, xs, xe, dy, ncols):
+    """A row piece from xs to xe (linear) of signed height dy: split at x = 0 and x = ncols;
+    left of 0 it covers every cell (delta at cell 0), right of ncols nothing."""
+    if xs <= 0.0 and xe <= 0.0:
+        acc[r, 0] += dy
+        return
+    if xs >= ncols and xe >= ncols:
+        return
+    lo = min(xs, xe)
+    hi = max(xs, xe)
+    if lo >= 0.0 and hi <= ncols:
+        _cells(acc, r, xs, xe, dy)
+        return
+    # split: fractions of the piece (in its parameter) at x = 0 and x = ncols
+    t0 = 0.0
+    t1 = 1.0
+    dx = xe - xs
+    # the part with x < 0
+    if lo < 0.0:
+        tz = (0.0 - xs) / dx
+        fl = tz if xs < 0.0 else 1.0 - tz
+        acc[r, 0] += dy * fl
+        if xs < 0.0:
+            t0 = max(t0, tz)
+        else:
+            t1 = min(t1, tz)
+    if hi > ncols:
+        tn = (ncols - xs) / dx
+        if xs > ncols:
+            t0 = max(t0, tn)
+        else:
+            t1 = min(t1, tn)
+    if t1 > t0:
+        _cells(acc, r, xs + t0 * dx, xs + t1 * dx, dy * (t1 - t0))
 
 
 @nb.njit(cache=True, nogil=True)
-def _splat_triangle(l, c, weight, r0, c0, out, xa, ya, xb, yb, xs, ys):
+def _edge(acc, x0, y0, x1, y1, w, nrows, ncols):
+    """The directed edge (x0, y0) -> (x1, y1) times w into the accumulation buffer."""
+    if y0 == y1:
+        return
+    sign = 1.0
+    if y0 > y1:
+        x0, y0, x1, y1 = x1, y1, x0, y0
+        sign = -1.0
+    ylo = max(y0, 0.0)
+    yhi = min(y1, float(nrows))
+    if ylo >= yhi:
+        return
+    dxdy = (x1 - x0) / (y1 - y0)
+    r = int(math.floor(ylo))
+    while r < yhi:
+        ya = max(float(r), ylo)
+        yb = min(float(r + 1), yhi)
+        if yb > ya:
+            _piece(acc, r, x0 + (ya - y0) * dxdy, x0 + (yb - y0) * dxdy,
+                   sign * w * (yb - ya), ncols)
+        r += 1
+
+
+@nb.njit(cache=True, nogil=True)
+def _splat_edges(l, c, weight, r0, c0, out, acc):
     """Add ``weight`` to the radar pixels of ``out`` (first row r0, first column c0) in
     proportion to the area of the triangle (l, c) (line, column of its corners, pixel-centre
-    based: pixel k spans [k - 0.5, k + 0.5)) that falls in each. The triangle is cut into
-    its part in each row of pixels, and that part into its pixels (exact polygon clipping);
-    ``xa`` .. ``ys`` are work buffers of at least 16 values."""
+    based: pixel k spans [k - 0.5, k + 0.5)) that falls in each, exactly. The weight per
+    unit area times the triangle's signed coverage goes, edge by edge, into the
+    accumulation buffer ``acc`` (rows, cols + 2), whose prefix sum along each row is the
+    coverage (the scanline accumulation of anti-aliasing rasterizers: each edge touches only
+    the pixels it crosses; a flipped triangle, in layover, has negative area and negative
+    weight per area, so it adds positively too). A triangle inside one pixel, or
+    degenerate (a fold line), goes whole into that pixel of ``out``."""
     rows, cols = out.shape
-    area = 0.5 * abs((l[1] - l[0]) * (c[2] - c[0]) - (l[2] - l[0]) * (c[1] - c[0]))
     lmin = min(l[0], l[1], l[2])
     lmax = max(l[0], l[1], l[2])
     cmin = min(c[0], c[1], c[2])
@@ -206,51 +271,20 @@ def _splat_triangle(l, c, weight, r0, c0, out, xa, ya, xb, yb, xs, ys):
     i1 = int(math.floor(lmax + 0.5))
     k0 = int(math.floor(cmin + 0.5))
     k1 = int(math.floor(cmax + 0.5))
-    if i0 == i1 and k0 == k1 or area < 1e-12:
-        # inside one pixel (or degenerate: a fold line): all of it there
+    if i1 < r0 or i0 >= r0 + rows or k1 < c0 or k0 >= c0 + cols:
+        return
+    area2 = (c[1] - c[0]) * (l[2] - l[0]) - (c[2] - c[0]) * (l[1] - l[0])
+    if i0 == i1 and k0 == k1 or abs(area2) < 2e-12:
         i = int(math.floor((l[0] + l[1] + l[2]) / 3 + 0.5)) - r0
         k = int(math.floor((c[0] + c[1] + c[2]) / 3 + 0.5)) - c0
         if 0 <= i < rows and 0 <= k < cols:
             out[i, k] += weight
         return
-    for i in range(i0, i1 + 1):
-        ii = i - r0
-        if ii < 0 or ii >= rows:
-            continue
-        for q in range(3):
-            xa[q] = c[q]
-            ya[q] = l[q]
-        n = 3
-        if i0 != i1:       # the part of the triangle in this row of pixels
-            n = _clip(xa, ya, n, 1, i - 0.5, False, xb, yb)
-            n = _clip(xb, yb, n, 1, i + 0.5, True, xs, ys)
-        else:
-            for q in range(3):
-                xs[q] = xa[q]
-                ys[q] = ya[q]
-        if n < 3:
-            continue
-        xmin = xs[0]
-        xmax = xs[0]
-        for q in range(1, n):
-            xmin = min(xmin, xs[q])
-            xmax = max(xmax, xs[q])
-        ka = max(int(math.floor(xmin + 0.5)), k0)
-        kb = min(int(math.floor(xmax + 0.5)), k1)
-        if ka == kb:       # the row's part lies in one pixel
-            kk = ka - c0
-            if 0 <= kk < cols:
-                out[ii, kk] += weight * _polygon_area(xs, ys, n) / area
-            continue
-        for k in range(ka, kb + 1):
-            kk = k - c0
-            if kk < 0 or kk >= cols:
-                continue
-            m = _clip(xs, ys, n, 0, k - 0.5, False, xb, yb)
-            m = _clip(xb, yb, m, 0, k + 0.5, True, xa, ya)
-            if m < 3:
-                continue
-            out[ii, kk] += weight * _polygon_area(xa, ya, m) / area
+    w = -2.0 * weight / area2
+    for q in range(3):
+        p = (q + 1) % 3
+        _edge(acc, c[q] - c0 + 0.5, l[q] - r0 + 0.5, c[p] - c0 + 0.5, l[p] - r0 + 0.5, w,
+              rows, cols)
 
 
 @nb.njit(cache=True, nogil=True, parallel=True)
@@ -259,29 +293,36 @@ def accumulate_area(line, col, ecef, sensor, up, r0, c0, out, threads):
     own copy of ``out`` (facets of different bands may share radar pixels), summed at the end.
     (``threads`` comes from the caller: numba cannot cache a function that asks for it.)"""
     R = line.shape[0]
+    rows, cols = out.shape
     nchunk = min(threads, max(1, (R - 1) // 16))
     parts = np.zeros((nchunk,) + out.shape)
+    accs = np.zeros((nchunk, rows, cols + 2))
     for k in nb.prange(nchunk):
         a = (R - 1) * k // nchunk
         b = (R - 1) * (k + 1) // nchunk
-        accumulate_rows(line, col, ecef, sensor, up, r0, c0, parts[k], a, b)
+        accumulate_rows(line, col, ecef, sensor, up, r0, c0, parts[k], accs[k], a, b)
     for k in range(nchunk):
         out += parts[k]
+        for i in range(rows):
+            run = 0.0
+            for j in range(cols):
+                run += accs[k, i, j]
+                out[i, j] += run
 
 
 @nb.njit(cache=True, nogil=True)
-def accumulate_rows(line, col, ecef, sensor, up, r0, c0, out, row_a, row_b):
+def accumulate_rows(line, col, ecef, sensor, up, r0, c0, out, acc, row_a, row_b):
     """Illuminated area (m^2) of the facets of a grid of ground points, projected on the plane
     perpendicular to the look direction, added into radar pixels ``out`` (first row r0,
     first column c0). ``line``/``col`` (R, C) are the points' image positions (NaN: not
     imaged), ``ecef`` (R, C, 3) the points, ``sensor`` (R, C, 3) the sensor position when each
     is imaged, ``up`` (3,) a vector on the side facets face. Every cell of four neighbouring
     points (cell rows ``row_a`` to ``row_b`` - 1) is two triangles; a triangle facing away
-    from the sensor adds nothing."""
+    from the sensor adds nothing. ``acc`` (rows, cols + 2) is the accumulation buffer of
+    :func:`_splat_edges`: the caller adds its prefix sum along rows to ``out``."""
     R, C = line.shape
     ll = np.empty(3)
     cc = np.empty(3)
-    work = np.empty((6, 16))
     tri = ((0, 0, 0, 1, 1, 1), (0, 0, 1, 1, 1, 0))
     for i in range(row_a, row_b):
         for j in range(C - 1):
@@ -318,8 +359,7 @@ def accumulate_rows(line, col, ecef, sensor, up, r0, c0, out, row_a, row_b):
                 proj = (nx * lx + ny * ly + nz * lz) / norm
                 if proj <= 0.0:
                     continue
-                _splat_triangle(ll, cc, proj, r0, c0, out, work[0], work[1], work[2],
-                                work[3], work[4], work[5])
+                _splat_edges(ll, cc, proj, r0, c0, out, acc)
 
 
 # ---------------------------------------------------------------------------------------------

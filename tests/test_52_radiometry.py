@@ -239,3 +239,34 @@ def test_the_single_scene_command_applies_the_radiometry(tmp_path, capsys):
     assert ok.sum() > 1000
     assert np.allclose(outs["beta0"][ok], outs["dn"][ok] ** 2, rtol=1e-5)
     assert np.allclose(outs["db"][ok], 10 * np.log10(outs["dn"][ok] ** 2), atol=1e-4)
+
+
+def test_the_area_splat_is_the_overlap_of_each_triangle_with_each_pixel(rng):
+    """Triangles of every size and orientation (flipped ones are layover), inside, across
+    and outside the window: the share of each pixel equals the overlap counted on 80 x 80
+    sample points per pixel (an independent point-in-triangle count)."""
+    from sargeo.radiometry import _splat_edges
+    rows, cols, r0, c0, n = 10, 12, 3, -2, 80
+    s = (np.arange(n) + 0.5) / n - 0.5
+    yy, xx = np.meshgrid((np.arange(rows)[:, None] + r0 + s[None]).ravel(),
+                         (np.arange(cols)[:, None] + c0 + s[None]).ravel(), indexing="ij")
+    for _ in range(30):
+        size = rng.choice([0.3, 1.5, 4.0, 9.0])
+        l = rng.uniform(r0 - 3, r0 + rows + 3) + rng.normal(0, size, 3)
+        c = rng.uniform(c0 - 3, c0 + cols + 3) + rng.normal(0, size, 3)
+        area = 0.5 * abs((l[1] - l[0]) * (c[2] - c[0]) - (l[2] - l[0]) * (c[1] - c[0]))
+        if area < 0.05:
+            continue
+        out = np.zeros((rows, cols))
+        acc = np.zeros((rows, cols + 2))
+        _splat_edges(l, c, 1.0, r0, c0, out, acc)
+        out += np.cumsum(acc, axis=1)[:, :cols]
+        d = [(c[(k + 1) % 3] - c[k]) * (yy - l[k]) - (l[(k + 1) % 3] - l[k]) * (xx - c[k])
+             for k in range(3)]
+        inside = (np.sign(d[0]) == np.sign(d[1])) & (np.sign(d[1]) == np.sign(d[2]))
+        ref = inside.reshape(rows, n, cols, n).sum(axis=(1, 3)) / n ** 2 / area
+        one_pixel = (np.floor(l.min() + 0.5) == np.floor(l.max() + 0.5)) and (
+            np.floor(c.min() + 0.5) == np.floor(c.max() + 0.5))
+        if not one_pixel:
+            assert np.abs(out - ref).max() < 0.03 / area + 1e-9
+        assert out.sum() == pytest.approx(ref.sum(), abs=0.03 * (1 + 1 / area) + 1e-9)
