@@ -406,23 +406,51 @@ def illuminated_ratio(model, grid, tile, dem, window, margins):
     ext = Tile(tile.row0 - top, tile.col0 - left, tile.rows + top + bottom,
                tile.cols + left + right)
     line, col, _ = geocode_tile_fast(model, grid, ext, dem)
+    r0, r1, c0, c1 = window
+    acc = np.zeros((r1 - r0, c1 - c0))
+    crop = _reaching(line, col, window)
+    if crop is None:
+        return acc
+    a0, a1, b0, b1 = crop
+    ext = Tile(ext.row0 + a0, ext.col0 + b0, a1 - a0, b1 - b0)
+    line, col = line[a0:a1, b0:b1], col[a0:a1, b0:b1]
     ecef, up, _ = ground_points(grid, ext, dem)
     t, _, _ = model.image_times(line, col)
     sensor = sensor_at(model, t)
-    r0, r1, c0, c1 = window
-    acc = np.zeros((r1 - r0, c1 - c0))
     accumulate_area(np.ascontiguousarray(line), np.ascontiguousarray(col),
                     np.ascontiguousarray(ecef), np.ascontiguousarray(sensor), up, r0, c0, acc,
                     nb.get_num_threads())
     return acc / beta_area(model, np.arange(r0, r1), np.arange(c0, c1))
 
 
+def _reaching(line, col, window):
+    """(row0, row1, col0, col1) of the part of a grid of ground points (their image
+    positions ``line``, ``col``) whose facets can reach the radar pixels ``window``: the
+    bounding box of the points within one facet's extent of it (a facet lies within twice
+    the largest step between neighbouring points of each of its corners), plus one point;
+    None when none can."""
+    r0, r1, c0, c1 = window
+    with np.errstate(invalid="ignore"):
+        steps = [np.nanmax(np.abs(np.diff(a, axis=k)), initial=0.0)
+                 for a in (line, col) for k in (0, 1)]
+        pad = 2.0 * max(steps) + 2.0
+        near = ((line >= r0 - 0.5 - pad) & (line <= r1 - 0.5 + pad)
+                & (col >= c0 - 0.5 - pad) & (col <= c1 - 0.5 + pad))
+    rows = np.flatnonzero(near.any(axis=1))
+    cols = np.flatnonzero(near.any(axis=0))
+    if rows.size == 0:
+        return None
+    return (max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, line.shape[0]),
+            max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, line.shape[1]))
+
+
 def layover_margins_px(model, dem, grid, tile):
     """(top, bottom, left, right) output pixels around a tile whose facets can lay over into
-    its radar pixels. A facet shares its range with a point ``d = dh cot(theta)`` farther or
-    nearer in ground range (dh their height difference), in its azimuth: the relief of the
-    DEM under and around the tile times the cotangent of the smallest incidence at the
-    tile's corners, on both sides along the ground-range direction; 2 pixels across it."""
+    its radar pixels. A facet shares its range with a point ``d = dh cot(i)`` farther or
+    nearer in ground range (dh their height difference, i the incidence angle), in its
+    azimuth: the relief of the DEM under and around the tile times the cotangent of the
+    smallest incidence at the tile's corners, on both sides along the ground-range
+    direction; 2 pixels across it."""
     from .geodesy import enu_basis, geodetic, geodetic_to_ecef, transform_xy
     from .io.raster import pixel_centres
     r = np.array([tile.row0, tile.row0, tile.row0 + tile.rows, tile.row0 + tile.rows], float)
@@ -450,7 +478,10 @@ def layover_margins_px(model, dem, grid, tile):
     g = geodetic(p[ok])
     enu = np.einsum("nij,nj->ni", enu_basis(g[:, 0], g[:, 1]), s - p[ok])
     horiz = np.hypot(enu[:, 0], enu[:, 1])
-    cot = float(np.max(horiz / np.maximum(enu[:, 2], 1e-3)))
+    # range changes by sin(i) per metre of ground range and by -cos(i) per metre of height:
+    # a point dh higher has the same range d = dh cot(i) farther away (i the incidence
+    # angle), most at the steepest incidence
+    cot = float(np.max(np.maximum(enu[:, 2], 0.0) / np.maximum(horiz, 1e-3)))
     far = -np.mean(enu[:, 0:2] / horiz[:, None], axis=0)        # away from the sensor
     res_m = grid.resolution * (111e3 if grid.crs.is_geographic else 1.0)
     reach = int(min(512, math.ceil((hmax - hmin) * min(cot, 10.0) / res_m) + 2))

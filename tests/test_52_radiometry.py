@@ -270,3 +270,44 @@ def test_the_area_splat_is_the_overlap_of_each_triangle_with_each_pixel(rng):
         if not one_pixel:
             assert np.abs(out - ref).max() < 0.03 / area + 1e-9
         assert out.sum() == pytest.approx(ref.sum(), abs=0.03 * (1 + 1 / area) + 1e-9)
+
+
+def test_layover_area_does_not_depend_on_the_tiling(tmp_path):
+    """A steep ridge facing the radar at steep incidence (about 30 deg) lays over by its
+    height times cot(incidence), about 70 m: a tile's radar pixels must collect the facets
+    that far away, so small tiles give the area the one-tile ortho gives, pixel for pixel."""
+    sc = synthetic.airborne_scene(lines=900, columns=1800, doppler_hz=(0.0,),
+                                  near_range_m=3100.0)
+    sc = replace(sc, calibration=Calibration("constant", beta0_scale=1.0))
+    m = models.SensorModel(sc, "rd")
+    c = image_to_ground(m, [450], [900], height=300.0).ecef
+    lon, lat, _ = from_ecef(c)
+    crs = utm_crs(lon[0], lat[0])
+    x0, y0 = transform_xy(lon, lat, "EPSG:4326", crs)
+    n = 700
+    tr = from_origin(float(x0[0]) - 350, float(y0[0]) + 350, 1.0, 1.0)
+    cols, rows = np.meshgrid(np.arange(n), np.arange(n))
+    north = (n / 2 - rows).astype(float)           # metres north of the centre
+    # a 40 m step along east-west whose steep (70 deg) face looks north, to the radar
+    h = 300.0 + np.clip((20.0 - north) * np.tan(np.radians(70.0)), 0.0, 40.0)
+    with rasterio.open(tmp_path / "dem.tif", "w", driver="GTiff", width=n, height=n, count=1,
+                       dtype="float64", crs=crs.to_wkt(), transform=tr) as ds:
+        ds.write(h[None])
+    with rasterio.open(tmp_path / "one.tif", "w", driver="GTiff", width=1800, height=900,
+                       count=1, dtype="float32") as ds:
+        ds.write(np.ones((1, 900, 1800), np.float32))
+    dem = read_dem(tmp_path / "dem.tif")
+    grid = ortho.output_grid(m, dem, 1.0)
+    out = {}
+    for size in (32, 2048):
+        single_scene_ortho(m, tmp_path / "one.tif", dem, grid, tmp_path / f"t{size}.tif",
+                           ortho.OrthoOptions(tile_size=size, layers=("area",)), {})
+        with rasterio.open(tmp_path / f"t{size}.tif") as ds:
+            out[size] = ds.read(2)
+    ok = np.isfinite(out[2048]) & np.isfinite(out[32])
+    assert ok.sum() > 10000
+    # layover is there: pixels with far more area than flat ground
+    assert np.nanpercentile(out[2048][ok], 99.9) > 3 * np.nanmedian(out[2048][ok])
+    # 0.5 % (0.02 dB): small tiles are geocoded exactly, large ones from nodes (to 0.01 px),
+    # and at the fold lines of layover the area is that sensitive to the geometry
+    np.testing.assert_allclose(out[32][ok], out[2048][ok], rtol=5e-3, atol=1e-6)
