@@ -430,18 +430,45 @@ def _reaching(line, col, window):
     the largest step between neighbouring points of each of its corners), plus one point;
     None when none can."""
     r0, r1, c0, c1 = window
-    with np.errstate(invalid="ignore"):
-        steps = [np.nanmax(np.abs(np.diff(a, axis=k)), initial=0.0)
-                 for a in (line, col) for k in (0, 1)]
-        pad = 2.0 * max(steps) + 2.0
-        near = ((line >= r0 - 0.5 - pad) & (line <= r1 - 0.5 + pad)
-                & (col >= c0 - 0.5 - pad) & (col <= c1 - 0.5 + pad))
-    rows = np.flatnonzero(near.any(axis=1))
-    cols = np.flatnonzero(near.any(axis=0))
-    if rows.size == 0:
-        return None
-    return (max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, line.shape[0]),
-            max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, line.shape[1]))
+    box = _reach_box(np.ascontiguousarray(line), np.ascontiguousarray(col), float(r0),
+                     float(r1), float(c0), float(c1))
+    return None if box[0] < 0 else tuple(int(v) for v in box)
+
+
+@nb.njit(cache=True, nogil=True)
+def _reach_box(line, col, r0, r1, c0, c1):
+    R, C = line.shape
+    step = 0.0
+    for i in range(R):
+        for j in range(C):
+            a, b = line[i, j], col[i, j]
+            if i + 1 < R:
+                d = max(abs(line[i + 1, j] - a), abs(col[i + 1, j] - b))
+                if d > step:          # NaN compares false: skipped
+                    step = d
+            if j + 1 < C:
+                d = max(abs(line[i, j + 1] - a), abs(col[i, j + 1] - b))
+                if d > step:
+                    step = d
+    pad = 2.0 * step + 2.0
+    lo_l, hi_l, lo_c, hi_c = r0 - 0.5 - pad, r1 - 0.5 + pad, c0 - 0.5 - pad, c1 - 0.5 + pad
+    i0, i1, j0, j1 = R, -1, C, -1
+    for i in range(R):
+        for j in range(C):
+            a, b = line[i, j], col[i, j]
+            if lo_l <= a <= hi_l and lo_c <= b <= hi_c:
+                i0 = min(i0, i)
+                i1 = max(i1, i)
+                j0 = min(j0, j)
+                j1 = max(j1, j)
+    out = np.full(4, -1, np.int64)
+    if i1 < 0:
+        return out
+    out[0] = max(i0 - 1, 0)
+    out[1] = min(i1 + 2, R)
+    out[2] = max(j0 - 1, 0)
+    out[3] = min(j1 + 2, C)
+    return out
 
 
 def layover_margins_px(model, dem, grid, tile):
