@@ -357,7 +357,9 @@ def accumulate_rows(line, col, ecef, sensor, up, r0, c0, out, acc, row_a, row_b)
                     lz += sensor[pi, pj, 2] - ecef[pi, pj, 2]
                 norm = math.sqrt(lx * lx + ly * ly + lz * lz)
                 proj = (nx * lx + ny * ly + nz * lz) / norm
-                if proj <= 0.0:
+                if not proj > 0.0:        # facing away, or a corner without a height (NaN)
+                    continue
+                if not (cc[0] == cc[0] and cc[1] == cc[1] and cc[2] == cc[2]):
                     continue
                 _splat_edges(ll, cc, proj, r0, c0, out, acc)
 

@@ -250,3 +250,14 @@ def test_robust_estimation_recognises_model_error_and_still_catches_blunders(err
     assert bl.sum() > 20
     assert res.rejected[bl].mean() >= 0.9
     assert res.rejected[~bl].mean() <= 0.01
+
+
+def test_simulate_writes_either_error_model(tmp_path):
+    for model, words in (("basic", "velocity bias"), ("motion-compensation", "reference track")):
+        out = tmp_path / model
+        assert main(["-q", "simulate", "small", "--error-model", model, "--out", str(out)]) == 0
+        text = (out / "README.md").read_text()
+        assert f"`{model}`" in text and words in text
+        sc = read_scene(next((out / "scenes").glob("*.json")))
+        assert (sc.pos_accuracy.velocity_mps is not None) == (model == "basic")
+        assert (sc.pos_accuracy.doppler_hz is not None) == (model != "basic")

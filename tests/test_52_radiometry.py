@@ -311,3 +311,26 @@ def test_layover_area_does_not_depend_on_the_tiling(tmp_path):
     # 0.5 % (0.02 dB): small tiles are geocoded exactly, large ones from nodes (to 0.01 px),
     # and at the fold lines of layover the area is that sensitive to the geometry
     np.testing.assert_allclose(out[32][ok], out[2048][ok], rtol=5e-3, atol=1e-6)
+
+
+def test_a_facet_without_a_height_adds_nothing_and_spoils_nothing():
+    """A ground point imaged (finite line, column) whose position is unknown (NaN: at a DEM
+    edge) drops its facets; every radar pixel stays finite (the accumulation along rows
+    would carry a NaN to the end of the row)."""
+    from sargeo.radiometry import accumulate_area
+    n = 12
+    rows, cols = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float),
+                             indexing="ij")
+    line, col = 2.0 + 0.8 * rows, 3.0 + 0.9 * cols
+    ecef = np.stack([cols, rows, np.zeros_like(rows)], -1) + 6.4e6 * np.array([0, 0, 1.0])
+    sensor = ecef + np.array([0.0, -3000.0, 3000.0])
+    full = np.zeros((16, 18))
+    accumulate_area(line, col, ecef, sensor, np.array([0, 0, 1.0]), 0, 0, full, 1)
+    ecef[5, 6] = np.nan
+    holed = np.zeros((16, 18))
+    accumulate_area(line, col, ecef, sensor, np.array([0, 0, 1.0]), 0, 0, holed, 1)
+    assert np.isfinite(holed).all()
+    # the six facets around the point are gone, nothing else changed
+    lost = full.sum() - holed.sum()
+    assert lost == pytest.approx(6 * 0.5 * np.sqrt(0.5), rel=1e-9)
+    assert (holed <= full + 1e-12).all()
