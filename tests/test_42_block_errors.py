@@ -253,7 +253,7 @@ def test_robust_estimation_recognises_model_error_and_still_catches_blunders(err
 
 
 def test_simulate_writes_either_error_model(tmp_path):
-    for model, words in (("basic", "velocity bias"), ("motion-compensation", "reference track")):
+    for model, words in (("basic", "wobble"), ("motion-compensation", "reference track")):
         out = tmp_path / model
         assert main(["-q", "simulate", "small", "--error-model", model, "--out", str(out)]) == 0
         text = (out / "README.md").read_text()

@@ -228,7 +228,7 @@ def test_an_interrupted_simulate_leaves_no_block(tmp_path):
     assert [q for q in tmp_path.iterdir() if q.name.startswith(".blk.")], "no temporary folder"
     p.send_signal(signal.SIGINT)
     p.wait(timeout=60)
-    assert p.returncode == 130
+    assert p.returncode == 130, p.stderr.read().decode()[-2000:]
     assert not d.exists()
     assert not list(tmp_path.iterdir()), "the temporary block is removed"
 
