@@ -351,7 +351,7 @@ class _Solver:
         self._cols = np.zeros((problem.meas_point.size, ncol), dtype=np.int64)
         for s, idx in enumerate(self.by_scene):
             self._cols[idx] = self.lay.columns(s)
-        self.look_east = _look_classes(problem.scenes)
+        self.look_class = _look_classes(problem.scenes)
         ctrl = problem.control
         self.ctrl_idx = np.flatnonzero(ctrl)
         self.wg = (_ground_weight(problem.known_ecef[ctrl], problem.known_sigma_enu[ctrl])
@@ -812,7 +812,7 @@ class _Run:
         vx, vy = self.state["lin"][0], self.state["lin"][1]
         ctrl = self.active & p.control[p.meas_point]
         found = []
-        for _, name, look, rows in self._pattern_groups(ctrl):
+        for name, look, rows in self._pattern_groups(ctrl):
             if rows.size < 4:
                 continue
             for comp, v in (("line", vx), ("column", vy)):
@@ -828,14 +828,14 @@ class _Run:
         return found
 
     def _pattern_groups(self, mask):
-        """(sensor index, sensor, look direction name, rows of ``mask``) per sensor and look
-        direction: a wrong model errs alike for rays of one sensor looking one way."""
+        """(sensor, look direction name, rows of ``mask``) per sensor and look direction: a
+        wrong model errs alike for rays of one sensor looking one way."""
         p, lay = self.p, self.lay
         sensor = lay.scene_cal[p.meas_scene]
-        look = self.solver.look_east[p.meas_scene]
+        look = self.solver.look_class[p.meas_scene]
         for si, name in enumerate(lay.sensors):
             for cls, label in ((True, "as the first scene"), (False, "opposite")):
-                yield si, name, label, np.flatnonzero(mask & (sensor == si) & (look == cls))
+                yield name, label, np.flatnonzero(mask & (sensor == si) & (look == cls))
 
     def _pattern(self, found):
         """(n_meas, 2) the systematic part of each control ray's residual (px), 0 elsewhere,
@@ -847,7 +847,7 @@ class _Run:
         spread = np.zeros((p.meas_point.size, 2))
         ctrl = p.control[p.meas_point]
         vs = (self.state["lin"][0], self.state["lin"][1])
-        groups = {(name, look): rows for _, name, look, rows in self._pattern_groups(ctrl)}
+        groups = {(name, look): rows for name, look, rows in self._pattern_groups(ctrl)}
         for f in found:
             rows = groups[f["sensor"], f["look"]]
             c = 0 if f["component"] == "line" else 1
@@ -862,13 +862,13 @@ class _Run:
         has rays from the opposite direction: removing one takes the point's intersection
         from two directions down to one."""
         p = self.p
-        look = self.solver.look_east[p.meas_scene]
+        look = self.solver.look_class[p.meas_scene]
         a = self.active
         n = len(p.point_ids)
-        east = np.bincount(p.meas_point[a & look], minlength=n)
-        west = np.bincount(p.meas_point[a & ~look], minlength=n)
-        mine = np.where(look, east[p.meas_point], west[p.meas_point])
-        other = np.where(look, west[p.meas_point], east[p.meas_point])
+        same = np.bincount(p.meas_point[a & look], minlength=n)
+        opposite = np.bincount(p.meas_point[a & ~look], minlength=n)
+        mine = np.where(look, same[p.meas_point], opposite[p.meas_point])
+        other = np.where(look, opposite[p.meas_point], same[p.meas_point])
         return a & (mine == 1) & (other >= 1)
 
     def reject(self, converged: bool) -> bool:

@@ -124,9 +124,7 @@ class NoiseLut:
             c = (cols >= b.first_sample - 0.5) & (cols < b.last_sample + 0.5)
             if not (r.any() and c.any()):
                 continue
-            vals = (np.interp(rows[r], b.lines, b.values) if b.lines.size > 1
-                    else np.full(int(r.sum()), float(b.values[0])))
-            az[np.ix_(r, c)] = vals[:, None]
+            az[np.ix_(r, c)] = np.interp(rows[r], b.lines, b.values)[:, None]
         return rng * az
 
 
