@@ -249,56 +249,38 @@ def _edge(acc, x0, y0, x1, y1, w, nrows, ncols):
         r += 1
 
 
-@nb.njit(cache=True, nogil=True)
-def _splat_edges(l, c, weight, r0, c0, out, acc):
-    """Add ``weight`` to the radar pixels of ``out`` (first row r0, first column c0) in
-    proportion to the area of the triangle (l, c) (line, column of its corners, pixel-centre
-    based: pixel k spans [k - 0.5, k + 0.5)) that falls in each, exactly. The weight per
-    unit area times the triangle's signed coverage goes, edge by edge, into the
-    accumulation buffer ``acc`` (rows, cols + 2), whose prefix sum along each row is the
-    coverage (the scanline accumulation of anti-aliasing rasterizers: each edge touches only
-    the pixels it crosses; a flipped triangle, in layover, has negative area and negative
-    weight per area, so it adds positively too). A triangle inside one pixel, or
-    degenerate (a fold line), goes whole into that pixel of ``out``."""
-    rows, cols = out.shape
-    lmin = min(l[0], l[1], l[2])
-    lmax = max(l[0], l[1], l[2])
-    cmin = min(c[0], c[1], c[2])
-    cmax = max(c[0], c[1], c[2])
-    i0 = int(math.floor(lmin + 0.5))
-    i1 = int(math.floor(lmax + 0.5))
-    k0 = int(math.floor(cmin + 0.5))
-    k1 = int(math.floor(cmax + 0.5))
-    if i1 < r0 or i0 >= r0 + rows or k1 < c0 or k0 >= c0 + cols:
-        return
-    area2 = (c[1] - c[0]) * (l[2] - l[0]) - (c[2] - c[0]) * (l[1] - l[0])
-    if i0 == i1 and k0 == k1 or abs(area2) < 2e-12:
-        i = int(math.floor((l[0] + l[1] + l[2]) / 3 + 0.5)) - r0
-        k = int(math.floor((c[0] + c[1] + c[2]) / 3 + 0.5)) - c0
-        if 0 <= i < rows and 0 <= k < cols:
-            out[i, k] += weight
-        return
-    w = -2.0 * weight / area2
-    for q in range(3):
-        p = (q + 1) % 3
-        _edge(acc, c[q] - c0 + 0.5, l[q] - r0 + 0.5, c[p] - c0 + 0.5, l[p] - r0 + 0.5, w,
-              rows, cols)
-
-
 @nb.njit(cache=True, nogil=True, parallel=True)
 def accumulate_area(line, col, ecef, sensor, up, r0, c0, out, threads):
-    """:func:`accumulate_rows` over bands of rows on ``threads`` threads, each band into its
-    own copy of ``out`` (facets of different bands may share radar pixels), summed at the end.
+    """Illuminated area (m^2) of the facets of a grid of ground points, projected on the plane
+    perpendicular to the look direction, added into radar pixels ``out`` (first row r0,
+    first column c0). ``line``/``col`` (R, C) are the points' image positions (NaN: not
+    imaged), ``ecef`` (R, C, 3) the points, ``sensor`` (R, C, 3) the sensor position when each
+    is imaged, ``up`` (3,) a vector on the side facets face. Every cell of four neighbouring
+    points is two triangles; a triangle facing away from the sensor adds nothing.
+
+    Each triangle spreads its area over the radar pixels in proportion to its exact overlap
+    with each: its area per unit of its signed radar area (a flipped triangle, in layover,
+    has both negative, so it adds positively too) integrated over each pixel by the scanline
+    coverage accumulation of anti-aliasing rasterizers (:func:`_edge`: each edge adds only to
+    the pixels it crosses, and the prefix sum along each row of the buffer is the coverage).
+    An edge two triangles share is rasterized once, with the difference of their densities:
+    three edges per cell instead of six. Bands of
+    rows run on ``threads`` threads, each into its own buffers, summed at the end.
     (``threads`` comes from the caller: numba cannot cache a function that asks for it.)"""
-    R = line.shape[0]
+    R, C = line.shape
     rows, cols = out.shape
+    if R < 2 or C < 2:
+        return
     nchunk = min(threads, max(1, (R - 1) // 16))
     parts = np.zeros((nchunk,) + out.shape)
     accs = np.zeros((nchunk, rows, cols + 2))
+    dens = np.zeros((2, R - 1, C - 1))
     for k in nb.prange(nchunk):
-        a = (R - 1) * k // nchunk
-        b = (R - 1) * (k + 1) // nchunk
-        accumulate_rows(line, col, ecef, sensor, up, r0, c0, parts[k], accs[k], a, b)
+        facet_densities(line, col, ecef, sensor, up, r0, c0, parts[k], dens,
+                        (R - 1) * k // nchunk, (R - 1) * (k + 1) // nchunk)
+    for k in nb.prange(nchunk):
+        cell_edges(line, col, dens, r0, c0, accs[k], (R - 1) * k // nchunk,
+                   (R - 1) * (k + 1) // nchunk)
     for k in range(nchunk):
         out += parts[k]
         for i in range(rows):
@@ -309,16 +291,15 @@ def accumulate_area(line, col, ecef, sensor, up, r0, c0, out, threads):
 
 
 @nb.njit(cache=True, nogil=True)
-def accumulate_rows(line, col, ecef, sensor, up, r0, c0, out, acc, row_a, row_b):
-    """Illuminated area (m^2) of the facets of a grid of ground points, projected on the plane
-    perpendicular to the look direction, added into radar pixels ``out`` (first row r0,
-    first column c0). ``line``/``col`` (R, C) are the points' image positions (NaN: not
-    imaged), ``ecef`` (R, C, 3) the points, ``sensor`` (R, C, 3) the sensor position when each
-    is imaged, ``up`` (3,) a vector on the side facets face. Every cell of four neighbouring
-    points (cell rows ``row_a`` to ``row_b`` - 1) is two triangles; a triangle facing away
-    from the sensor adds nothing. ``acc`` (rows, cols + 2) is the accumulation buffer of
-    :func:`_splat_edges`: the caller adds its prefix sum along rows to ``out``."""
+def facet_densities(line, col, ecef, sensor, up, r0, c0, out, dens, row_a, row_b):
+    """The first pass of :func:`accumulate_area` over cell rows ``row_a`` to ``row_b`` - 1:
+    each lit triangle's area per unit of its signed radar area into ``dens[t, i, j]`` (t 0:
+    corners (0, 0), (0, 1), (1, 1) of cell (i, j); t 1: (0, 0), (1, 1), (1, 0)), 0 for
+    triangles that add nothing to ``out``'s pixels (facing away, not imaged, a corner
+    without a position, wholly outside). A triangle inside one pixel, or degenerate (a fold
+    line), goes whole into that pixel of ``out`` and gets 0 too."""
     R, C = line.shape
+    rows, cols = out.shape
     ll = np.empty(3)
     cc = np.empty(3)
     tri = ((0, 0, 0, 1, 1, 1), (0, 0, 1, 1, 1, 0))
@@ -330,11 +311,18 @@ def accumulate_rows(line, col, ecef, sensor, up, r0, c0, out, acc, row_a, row_b)
                 ll[0] = line[ia, ja]
                 ll[1] = line[ib, jb]
                 ll[2] = line[ic, jc]
-                if not (ll[0] == ll[0] and ll[1] == ll[1] and ll[2] == ll[2]):
-                    continue
                 cc[0] = col[ia, ja]
                 cc[1] = col[ib, jb]
                 cc[2] = col[ic, jc]
+                if not (ll[0] == ll[0] and ll[1] == ll[1] and ll[2] == ll[2]
+                        and cc[0] == cc[0] and cc[1] == cc[1] and cc[2] == cc[2]):
+                    continue
+                i0 = int(math.floor(min(ll[0], ll[1], ll[2]) + 0.5))
+                i1 = int(math.floor(max(ll[0], ll[1], ll[2]) + 0.5))
+                k0 = int(math.floor(min(cc[0], cc[1], cc[2]) + 0.5))
+                k1 = int(math.floor(max(cc[0], cc[1], cc[2]) + 0.5))
+                if i1 < r0 or i0 >= r0 + rows or k1 < c0 or k0 >= c0 + cols:
+                    continue      # wholly outside ``out`` (a facet of the layover margin)
                 # area vector of the facet, turned to the side of ``up``
                 ux = ecef[ib, jb, 0] - ecef[ia, ja, 0]
                 uy = ecef[ib, jb, 1] - ecef[ia, ja, 1]
@@ -357,9 +345,50 @@ def accumulate_rows(line, col, ecef, sensor, up, r0, c0, out, acc, row_a, row_b)
                 proj = (nx * lx + ny * ly + nz * lz) / norm
                 if not proj > 0.0:        # facing away, or a corner without a height (NaN)
                     continue
-                if not (cc[0] == cc[0] and cc[1] == cc[1] and cc[2] == cc[2]):
+                area2 = (cc[1] - cc[0]) * (ll[2] - ll[0]) - (cc[2] - cc[0]) * (ll[1] - ll[0])
+                if i0 == i1 and k0 == k1 or abs(area2) < 2e-12:
+                    p = int(math.floor((ll[0] + ll[1] + ll[2]) / 3 + 0.5)) - r0
+                    q = int(math.floor((cc[0] + cc[1] + cc[2]) / 3 + 0.5)) - c0
+                    if 0 <= p < rows and 0 <= q < cols:
+                        out[p, q] += proj
                     continue
-                _splat_edges(ll, cc, proj, r0, c0, out, acc)
+                dens[t, i, j] = -2.0 * proj / area2
+
+
+@nb.njit(cache=True, nogil=True)
+def cell_edges(line, col, dens, r0, c0, acc, row_a, row_b):
+    """The second pass of :func:`accumulate_area` over cell rows ``row_a`` to ``row_b`` - 1:
+    the three edges each cell owns (top (0, 0) -> (0, 1), left (1, 0) -> (0, 0), diagonal
+    (0, 0) -> (1, 1)), each weighted by the density of the triangle on its one side minus
+    that of the triangle on its other side, and the grid's last row and column of edges,
+    into the accumulation buffer ``acc``."""
+    R, C = line.shape
+    rows = acc.shape[0]
+    cols = acc.shape[1] - 2
+    for i in range(row_a, row_b):
+        for j in range(C - 1):
+            wa = dens[0, i, j]
+            wb = dens[1, i, j]
+            w_top = wa - (dens[1, i - 1, j] if i > 0 else 0.0)
+            w_left = wb - (dens[0, i, j - 1] if j > 0 else 0.0)
+            w_diag = wb - wa
+            if w_top != 0.0:
+                _edge(acc, col[i, j] - c0 + 0.5, line[i, j] - r0 + 0.5,
+                      col[i, j + 1] - c0 + 0.5, line[i, j + 1] - r0 + 0.5, w_top, rows, cols)
+            if w_left != 0.0:
+                _edge(acc, col[i + 1, j] - c0 + 0.5, line[i + 1, j] - r0 + 0.5,
+                      col[i, j] - c0 + 0.5, line[i, j] - r0 + 0.5, w_left, rows, cols)
+            if w_diag != 0.0:
+                _edge(acc, col[i, j] - c0 + 0.5, line[i, j] - r0 + 0.5,
+                      col[i + 1, j + 1] - c0 + 0.5, line[i + 1, j + 1] - r0 + 0.5, w_diag,
+                      rows, cols)
+            if i == R - 2 and wb != 0.0:        # bottom edge (1, 1) -> (1, 0)
+                _edge(acc, col[i + 1, j + 1] - c0 + 0.5, line[i + 1, j + 1] - r0 + 0.5,
+                      col[i + 1, j] - c0 + 0.5, line[i + 1, j] - r0 + 0.5, wb, rows, cols)
+            if j == C - 2 and wa != 0.0:        # right edge (0, 1) -> (1, 1)
+                _edge(acc, col[i, j + 1] - c0 + 0.5, line[i, j + 1] - r0 + 0.5,
+                      col[i + 1, j + 1] - c0 + 0.5, line[i + 1, j + 1] - r0 + 0.5, wa,
+                      rows, cols)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -242,34 +242,46 @@ def test_the_single_scene_command_applies_the_radiometry(tmp_path, capsys):
 
 
 def test_the_area_splat_is_the_overlap_of_each_triangle_with_each_pixel(rng):
-    """Triangles of every size and orientation (flipped ones are layover), inside, across
-    and outside the window: the share of each pixel equals the overlap counted on 80 x 80
-    sample points per pixel (an independent point-in-triangle count)."""
-    from sargeo.radiometry import _splat_edges
-    rows, cols, r0, c0, n = 10, 12, 3, -2, 80
+    """A mesh of ground points whose image positions are jittered enough to fold (flipped
+    triangles are layover), reaching across and beyond the window: each pixel gets every
+    triangle's area in proportion to their overlap, counted here on 60 x 60 sample points
+    per pixel (an independent point-in-triangle count). Shared edges are rasterized once,
+    with the difference of the two densities, so this checks that bookkeeping too."""
+    from sargeo.radiometry import accumulate_area
+    rows, cols, r0, c0, n = 9, 11, 3, -2, 60
     s = (np.arange(n) + 0.5) / n - 0.5
     yy, xx = np.meshgrid((np.arange(rows)[:, None] + r0 + s[None]).ravel(),
                          (np.arange(cols)[:, None] + c0 + s[None]).ravel(), indexing="ij")
-    for _ in range(30):
-        size = rng.choice([0.3, 1.5, 4.0, 9.0])
-        l = rng.uniform(r0 - 3, r0 + rows + 3) + rng.normal(0, size, 3)
-        c = rng.uniform(c0 - 3, c0 + cols + 3) + rng.normal(0, size, 3)
-        area = 0.5 * abs((l[1] - l[0]) * (c[2] - c[0]) - (l[2] - l[0]) * (c[1] - c[0]))
-        if area < 0.05:
-            continue
+    # a mesh reaching beyond the window on all sides, and one ending inside it (its last
+    # row and column of edges then matter)
+    for (R, C, start, step), jitter in [(m, j) for m in ((8, 9, (-2.0, -3.0), (1.6, 1.8)),
+                                                        (5, 6, (1.0, 1.0), (1.2, 1.3)))
+                                       for j in (0.1, 0.6, 1.5)]:
+        gi, gj = np.meshgrid(np.arange(R, dtype=float), np.arange(C, dtype=float),
+                             indexing="ij")
+        line = r0 + start[0] + step[0] * gi + 0.3 * gj + rng.normal(0, jitter, gi.shape)
+        col = c0 + start[1] + 0.4 * gi + step[1] * gj + rng.normal(0, jitter, gi.shape)
+        ecef = np.stack([gj, gi, np.zeros_like(gi)], -1) + np.array([0, 0, 6.4e6])
+        sensor = ecef + np.array([0.0, 0.0, 1e9])     # overhead: each facet adds its area
         out = np.zeros((rows, cols))
-        acc = np.zeros((rows, cols + 2))
-        _splat_edges(l, c, 1.0, r0, c0, out, acc)
-        out += np.cumsum(acc, axis=1)[:, :cols]
-        d = [(c[(k + 1) % 3] - c[k]) * (yy - l[k]) - (l[(k + 1) % 3] - l[k]) * (xx - c[k])
-             for k in range(3)]
-        inside = (np.sign(d[0]) == np.sign(d[1])) & (np.sign(d[1]) == np.sign(d[2]))
-        ref = inside.reshape(rows, n, cols, n).sum(axis=(1, 3)) / n ** 2 / area
-        one_pixel = (np.floor(l.min() + 0.5) == np.floor(l.max() + 0.5)) and (
-            np.floor(c.min() + 0.5) == np.floor(c.max() + 0.5))
-        if not one_pixel:
-            assert np.abs(out - ref).max() < 0.03 / area + 1e-9
-        assert out.sum() == pytest.approx(ref.sum(), abs=0.03 * (1 + 1 / area) + 1e-9)
+        accumulate_area(line, col, ecef, sensor, np.array([0, 0, 1.0]), r0, c0, out, 2)
+        ref = np.zeros((rows, cols))
+        for i in range(R - 1):
+            for j in range(C - 1):
+                for tri in (((i, j), (i, j + 1), (i + 1, j + 1)),
+                            ((i, j), (i + 1, j + 1), (i + 1, j))):
+                    ls = [line[p] for p in tri]
+                    cs = [col[p] for p in tri]
+                    area = 0.5 * abs((ls[1] - ls[0]) * (cs[2] - cs[0])
+                                     - (ls[2] - ls[0]) * (cs[1] - cs[0]))
+                    d = [(cs[(k + 1) % 3] - cs[k]) * (yy - ls[k])
+                         - (ls[(k + 1) % 3] - ls[k]) * (xx - cs[k]) for k in range(3)]
+                    inside = (np.sign(d[0]) == np.sign(d[1])) & (np.sign(d[1]) == np.sign(d[2]))
+                    ref += 0.5 * inside.reshape(rows, n, cols, n).sum(axis=(1, 3)) / n ** 2 / area
+        assert (out >= -1e-9).all()
+        # sampling: an edge through a pixel errs by about its length / n of the pixel
+        assert np.abs(out - ref).max() < 0.06 * ref.max() + 1e-9, jitter
+        assert out.sum() == pytest.approx(ref.sum(), rel=0.01)
 
 
 def test_layover_area_does_not_depend_on_the_tiling(tmp_path):
