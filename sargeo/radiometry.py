@@ -400,6 +400,8 @@ def beta_area(model, rows, cols) -> np.ndarray:
     im = model.scene.image
     rows = np.asarray(rows, float)
     cols = np.asarray(cols, float)
+    if im.ground_range is None:       # slant range: the same extent everywhere
+        return np.full((rows.size, cols.size), im.azimuth_pixel_m * im.range_pixel_m)
     t = np.repeat(im.line_to_time(rows)[:, None], cols.size, axis=1)
     c = np.repeat(cols[None, :], rows.size, axis=0)
     r = im.column_to_range(c, t)
@@ -413,16 +415,30 @@ def sensor_at(model, t) -> np.ndarray:
     flight within a tile: errors of micrometres)."""
     t = np.asarray(t, float)
     ok = np.isfinite(t)
-    out = np.full(t.shape + (3,), np.nan)
     if not ok.any():
-        return out
+        return np.full(t.shape + (3,), np.nan)
     lo, hi = float(t[ok].min()), float(t[ok].max())
-    ts = np.linspace(lo, hi if hi > lo else lo + 1e-6, 65)
-    st = model.state(ts)[:, 0:3]
-    for k in range(3):
-        out[..., k] = np.interp(t, ts, st[:, k])
-    out[~ok] = np.nan
-    return out
+    hi = hi if hi > lo else lo + 1e-6
+    st = np.ascontiguousarray(model.state(np.linspace(lo, hi, 65))[:, 0:3])
+    out = np.empty((t.size, 3))
+    _track_positions(np.ascontiguousarray(t.ravel()), lo, (hi - lo) / 64, st, out)
+    return out.reshape(t.shape + (3,))
+
+
+@nb.njit(cache=True, nogil=True)
+def _track_positions(t, t0, dt, st, out):
+    """Positions at times ``t`` linear between the samples ``st`` at t0 + k dt (clamped to
+    the ends; NaN times give NaN)."""
+    last = st.shape[0] - 1
+    for n in range(t.size):
+        if not t[n] == t[n]:
+            out[n, :] = np.nan
+            continue
+        u = (t[n] - t0) / dt
+        k = min(max(int(math.floor(u)), 0), last - 1)
+        f = min(max(u - k, 0.0), 1.0)
+        for c in range(3):
+            out[n, c] = st[k, c] + f * (st[k + 1, c] - st[k, c])
 
 
 def illuminated_ratio(model, grid, tile, dem, window, margins):
