@@ -751,7 +751,7 @@ def area_ratio_on_tile(model, grid, tile, dem, line, col) -> np.ndarray:
     win = (max(int(math.floor(lmin)) - 2, 0), min(int(math.ceil(lmax)) + 3, im.lines),
            max(int(math.floor(cmin)) - 2, 0), min(int(math.ceil(cmax)) + 3, im.columns))
     ratio = illuminated_ratio(model, grid, tile, dem, win,
-                              layover_margins_px(model, dem, grid, tile))
+                              layover_margins_px(model, dem, grid, tile), (line, col))
     mx, my = ortho_kernels.remap_maps(np.ascontiguousarray(line, np.float64),
                                       np.ascontiguousarray(col, np.float64), float(win[0]),
                                       float(win[2]), 1.0, 1.0)

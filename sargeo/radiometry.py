@@ -441,16 +441,42 @@ def _track_positions(t, t0, dt, st, out):
             out[n, c] = st[k, c] + f * (st[k + 1, c] - st[k, c])
 
 
-def illuminated_ratio(model, grid, tile, dem, window, margins):
+def _geocode_around(model, grid, tile, ext, dem, inner):
+    """(line, column) of every pixel of ``ext`` (a tile around ``tile``), those of ``tile``
+    being ``inner`` (already computed): the ring of margins is geocoded strip by strip."""
+    from .ortho import Tile, geocode_tile_fast
+    line = np.full((ext.rows, ext.cols), np.nan)
+    col = np.full((ext.rows, ext.cols), np.nan)
+    top, left = tile.row0 - ext.row0, tile.col0 - ext.col0
+    line[top:top + tile.rows, left:left + tile.cols] = inner[0]
+    col[top:top + tile.rows, left:left + tile.cols] = inner[1]
+    bottom = top + tile.rows
+    right = left + tile.cols
+    strips = [(0, top, 0, ext.cols), (bottom, ext.rows, 0, ext.cols),
+              (top, bottom, 0, left), (top, bottom, right, ext.cols)]
+    for a, b, c, d in strips:
+        if b > a and d > c:
+            sl, sc, _ = geocode_tile_fast(model, grid, Tile(ext.row0 + a, ext.col0 + c, b - a,
+                                                            d - c), dem)
+            line[a:b, c:d] = sl
+            col[a:b, c:d] = sc
+    return line, col
+
+
+def illuminated_ratio(model, grid, tile, dem, window, margins, inner=None):
     """A_gamma / A_beta of the radar pixels ``window`` = (r0, r1, c0, c1): the area of every
     DEM facet of the output grid within ``margins`` (top, bottom, left, right pixels) around
     ``tile`` that the radar sees, projected on the plane perpendicular to the look direction,
-    summed per radar pixel (:func:`accumulate_area`), over the pixel's slant-plane area."""
+    summed per radar pixel (:func:`accumulate_area`), over the pixel's slant-plane area.
+    ``inner``: the tile's own (line, column), when the caller has them."""
     from .ortho import Tile, geocode_tile_fast, ground_points
     top, bottom, left, right = margins
     ext = Tile(tile.row0 - top, tile.col0 - left, tile.rows + top + bottom,
                tile.cols + left + right)
-    line, col, _ = geocode_tile_fast(model, grid, ext, dem)
+    if inner is None:
+        line, col, _ = geocode_tile_fast(model, grid, ext, dem)
+    else:
+        line, col = _geocode_around(model, grid, tile, ext, dem, inner)
     r0, r1, c0, c1 = window
     acc = np.zeros((r1 - r0, c1 - c0))
     crop = _reaching(line, col, window)
