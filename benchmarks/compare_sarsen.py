@@ -73,7 +73,6 @@ def cut_scene(scene, dem, folder):
     beta0 = 1 raster."""
     import rasterio
     from sargeo.models import SensorModel
-    from sargeo.ortho import footprint
     model = SensorModel(scene, "rd")
     rows, cols = np.meshgrid(np.linspace(0, dem.heights_m.shape[0] - 1, 9),
                              np.linspace(0, dem.heights_m.shape[1] - 1, 9), indexing="ij")
@@ -83,7 +82,6 @@ def cut_scene(scene, dem, folder):
     h = dem.heights_m[rows.ravel().astype(int), cols.ravel().astype(int)]
     pr = model.ground_to_image(to_ecef(x, y, h, dem.crs))
     assert pr.valid.all(), "the DEM is not inside the scene"
-    del footprint
     m = 60
     l0, l1 = int(pr.line.min()) - m, int(pr.line.max()) + m
     c0, c1 = int(pr.column.min()) - m, int(pr.column.max()) + m
@@ -133,7 +131,7 @@ def closed_form_flat(scene, dem, crs, tr, n):
     return (np.sqrt(1 - cos_i ** 2) / cos_i).reshape(n, n)
 
 
-def sarsen_rtc(scene, dem_path, grouping):
+def sarsen_rtc(scene, dem_path, grouping, incidence_mid_deg):
     import pandas as pd
     import xarray as xr
     import sarsen
@@ -167,7 +165,7 @@ def sarsen_rtc(scene, dem_path, grouping):
             # what sarsen's Sentinel-1 reader derives from the annotation for an SLC
             # (sarsen.sentinel1.azimuth_slant_range_grid): slant spacing over
             # sin(mid-swath incidence), times the grouping factor
-            inc_mid = math.radians(scene_incidence_mid)
+            inc_mid = math.radians(incidence_mid_deg)
             sr_m = im.range_pixel_m / math.sin(inc_mid) * grouping_area_factor[1]
             return {"slant_range_time0": 2 * im.near_range_m / C,
                     "slant_range_time_interval_s": sr_m * 2 / C,
@@ -187,9 +185,6 @@ def sarsen_rtc(scene, dem_path, grouping):
     return out.values[::-1].astype(float), dt
 
 
-scene_incidence_mid = None
-
-
 def stats(d):
     d = d[np.isfinite(d)]
     return f"median {np.median(d):+.3f}, p5 {np.percentile(d, 5):+.3f}, " \
@@ -197,7 +192,6 @@ def stats(d):
 
 
 def main():
-    global scene_incidence_mid
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size-m", type=float, default=3000.0)
     ap.add_argument("--spacing-m", type=float, default=5.0)
@@ -214,7 +208,7 @@ def main():
     # the annotation's mid-swath incidence, as sarsen's reader takes it
     import xml.etree.ElementTree as ET
     root = ET.parse(FIXTURE).getroot()
-    scene_incidence_mid = float(root.find(
+    incidence_mid = float(root.find(
         "imageAnnotation/imageInformation/incidenceAngleMidSwath").text)
     m = SensorModel(full, "rd")
     c = image_to_ground(m, [full.image.lines / 2], [full.image.columns / 2], height=100.0).ecef
@@ -227,7 +221,8 @@ def main():
             dem = read_dem(folder / "dem.tif")
             sc = cut_scene(full, dem, folder)
             ours, t_ours = sargeo_rtc(sc, dem, crs, tr, n, folder)
-            theirs, t_theirs = sarsen_rtc(sc, folder / "dem.tif", tuple(a.grouping))
+            theirs, t_theirs = sarsen_rtc(sc, folder / "dem.tif", tuple(a.grouping),
+                                          incidence_mid)
             edge = 10  # sarsen's bilinear splat and our resampling both need neighbours
             inner = (slice(edge, n - edge), slice(edge, n - edge))
             with np.errstate(divide="ignore", invalid="ignore"):

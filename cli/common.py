@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import logging
 import math
-from pathlib import Path
 from dataclasses import replace
+from pathlib import Path
 
 log = logging.getLogger("sargeo.cli")
 
@@ -131,23 +131,20 @@ def priors_from(args, scenes=()):
     """The priors of SPEC 6: the scenes' stated POS accuracy (``pos_accuracy``) where they
     carry one, else the flags' defaults; a flag given overrides its field (and drops the
     strip-common part of what it weights: a flag's sigma is independent per group)."""
-    from sargeo.resection import Priors
-    names = {"pos_sigma_m": ("strip_pos_sigma_m",),
-             "pos_drift_sigma_mps": ("strip_pos_drift_sigma_mps",),
-             "att_sigma_deg": ("strip_att_sigma_deg",), "att_drift_sigma_degps": (),
-             "vel_sigma_mps": ("strip_vel_sigma_mps",), "cal_sigma_px": ()}
-    base = Priors()
-    priors = Priors.from_scenes(scenes, base) if scenes else None
+    from sargeo.resection import STRIP_PARTS, Priors
+    priors = Priors.from_scenes(scenes)
     if priors is None:
-        priors = base
+        priors = Priors()
     else:
         log.info("POS priors from the scenes' stated accuracy: %s", priors)
     over = {}
-    for k, strip in names.items():
+    for flag, _, _ in PRIOR_FLAGS:
+        k = flag[2:].replace("-", "_")
         v = getattr(args, k, None)
-        if v is not None:
+        if v is not None and k != "sigma_px":
             over[k] = v
-            over.update({s: 0.0 for s in strip})
+            if k in STRIP_PARTS:
+                over[STRIP_PARTS[k]] = 0.0
     return replace(priors, **over)
 
 

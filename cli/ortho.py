@@ -227,12 +227,10 @@ def _run(args, paths, options, mosaic_layers, remote) -> int:
             if m.scene.sicd is not None and args.radiometry == "gamma0-rtc":
                 raise InputError(m.scene.source, "--radiometry", "dn, beta0, sigma0 or gamma0 "
                                  "for a SICD (terrain flattening of SICD is not done yet)")
-        if args.noise_removal:
+        if args.noise_removal:         # before any work (the tiles check it too)
+            from sargeo.radiometry import require_noise
             for m in models:
-                if m.scene.calibration is None or m.scene.calibration.noise is None:
-                    raise InputError(m.scene.source or m.scene.id, "noise annotation",
-                                     "a thermal noise annotation for --noise-removal "
-                                     "(Sentinel-1: annotation/calibration/noise-*.xml)")
+                require_noise(m.scene)
         for m in models:
             if m.scene.calibration is None:
                 log.warning("%s has no calibration: %s computed from |DN|^2 as beta0 "

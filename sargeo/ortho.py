@@ -803,10 +803,8 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
                 return cal.factor(base, r, c)
     noise = None
     if options.noise_removal:
-        if cal is None or cal.noise is None:
-            raise InputError(model.scene.source or model.scene.id, "noise annotation",
-                             "a thermal noise annotation for --noise-removal (Sentinel-1: "
-                             "annotation/calibration/noise-*.xml)")
+        from .radiometry import require_noise
+        require_noise(model.scene)
         noise = cal.noise.power
     img = remap_tile(src, bands, line, col, options.resampling, options.amplitude,
                      options.multilook, power=power, noise=noise)

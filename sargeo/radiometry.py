@@ -139,6 +139,15 @@ def vector_lut(lines, pixels, values, rows, cols) -> np.ndarray:
     return per_vector[k] * (1.0 - w) + per_vector[k + 1] * w
 
 
+def require_noise(scene) -> None:
+    """Exit 2 (InputError) unless ``scene`` carries a thermal noise annotation."""
+    cal = scene.calibration
+    if cal is None or cal.noise is None:
+        raise InputError(scene.source or scene.id, "noise annotation",
+                         "a thermal noise annotation for --noise-removal (Sentinel-1: "
+                         "annotation/calibration/noise-*.xml)")
+
+
 def to_db(power):
     """10 log10 of a power quantity (NaN where not positive)."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -463,20 +472,17 @@ def _geocode_around(model, grid, tile, ext, dem, inner):
     return line, col
 
 
-def illuminated_ratio(model, grid, tile, dem, window, margins, inner=None):
+def illuminated_ratio(model, grid, tile, dem, window, margins, inner):
     """A_gamma / A_beta of the radar pixels ``window`` = (r0, r1, c0, c1): the area of every
     DEM facet of the output grid within ``margins`` (top, bottom, left, right pixels) around
     ``tile`` that the radar sees, projected on the plane perpendicular to the look direction,
     summed per radar pixel (:func:`accumulate_area`), over the pixel's slant-plane area.
-    ``inner``: the tile's own (line, column), when the caller has them."""
-    from .ortho import Tile, geocode_tile_fast, ground_points
+    ``inner``: the tile's own (line, column), as the ortho computed them."""
+    from .ortho import Tile, ground_points
     top, bottom, left, right = margins
     ext = Tile(tile.row0 - top, tile.col0 - left, tile.rows + top + bottom,
                tile.cols + left + right)
-    if inner is None:
-        line, col, _ = geocode_tile_fast(model, grid, ext, dem)
-    else:
-        line, col = _geocode_around(model, grid, tile, ext, dem, inner)
+    line, col = _geocode_around(model, grid, tile, ext, dem, inner)
     r0, r1, c0, c1 = window
     acc = np.zeros((r1 - r0, c1 - c0))
     crop = _reaching(line, col, window)

@@ -55,21 +55,16 @@ class Priors:
 
     @property
     def correlated(self) -> bool:
-        return any(v > 0 for v in (self.strip_pos_sigma_m, self.strip_pos_drift_sigma_mps,
-                                   self.strip_att_sigma_deg, self.strip_vel_sigma_mps))
+        return any(getattr(self, s) > 0 for s in STRIP_PARTS.values())
 
     def merged(self) -> "Priors":
         """The same errors as independent per-scene (or per-strip group) sigmas: each field
         the root sum of squares of its strip-common and its own part."""
-        def rss(a, b):
-            return math.hypot(a, b)
-        return replace(self, pos_sigma_m=rss(self.pos_sigma_m, self.strip_pos_sigma_m),
-                       pos_drift_sigma_mps=rss(self.pos_drift_sigma_mps,
-                                               self.strip_pos_drift_sigma_mps),
-                       att_sigma_deg=rss(self.att_sigma_deg, self.strip_att_sigma_deg),
-                       vel_sigma_mps=rss(self.vel_sigma_mps, self.strip_vel_sigma_mps),
-                       strip_pos_sigma_m=0.0, strip_pos_drift_sigma_mps=0.0,
-                       strip_att_sigma_deg=0.0, strip_vel_sigma_mps=0.0)
+        kw = {}
+        for own, strip in STRIP_PARTS.items():
+            kw[own] = math.hypot(getattr(self, own), getattr(self, strip))
+            kw[strip] = 0.0
+        return replace(self, **kw)
 
     @classmethod
     def from_scenes(cls, scenes, base: Optional["Priors"] = None) -> Optional["Priors"]:
@@ -83,7 +78,7 @@ class Priors:
         accuracy). The split into a strip-common and a per-scene part is used only when the
         scenes carry strips and the product states the per-scene part."""
         base = base or cls()
-        accs = [s.pos_accuracy for s in scenes if getattr(s, "pos_accuracy", None) is not None]
+        accs = [s.pos_accuracy for s in scenes if s.pos_accuracy is not None]
         if not accs:
             return None
         if len({a for a in accs}) > 1:
@@ -126,6 +121,12 @@ class Priors:
         elif vel is not None:
             kw["vel_sigma_mps"] = max(vel, 1e-5)
         return replace(base, **kw)
+
+
+#: each per-group prior sigma of :class:`Priors` and the strip-common part it has
+STRIP_PARTS = {"pos_sigma_m": "strip_pos_sigma_m",
+               "pos_drift_sigma_mps": "strip_pos_drift_sigma_mps",
+               "att_sigma_deg": "strip_att_sigma_deg", "vel_sigma_mps": "strip_vel_sigma_mps"}
 
 
 @dataclass(frozen=True, eq=False)

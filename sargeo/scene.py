@@ -8,7 +8,7 @@ pixel-centre based (line, column) as in SPEC section 1.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Optional
 
 import numpy as np
@@ -392,11 +392,9 @@ class PosAccuracy:
     doppler_hz: Optional[float] = None
     scene_doppler_hz: Optional[float] = None
 
-    FIELDS = ("position_m", "drift_mps", "scene_position_m", "scene_drift_mps", "velocity_mps",
-              "doppler_hz", "scene_doppler_hz")
-
     def __post_init__(self):
-        for k in self.FIELDS:
+        for f in fields(self):
+            k = f.name
             v = getattr(self, k)
             if v is None and k != "position_m":
                 continue
@@ -406,7 +404,8 @@ class PosAccuracy:
             object.__setattr__(self, k, float(v))
 
     def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.FIELDS if getattr(self, k) is not None}
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if getattr(self, f.name) is not None}
 
 
 @dataclass(frozen=True, eq=False)

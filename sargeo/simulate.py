@@ -129,20 +129,27 @@ def preset(name: str, **overrides) -> Preset:
     return p
 
 
-def _sinusoids(rng, times, rms, periods, n=3):
+class _Sinusoids:
     """A smooth random process per axis: ``n`` sinusoids of random period in ``periods`` and
-    phase, scaled to RMS ``rms`` per axis; values and rates (len(times), len(rms))."""
-    rms = np.atleast_1d(np.asarray(rms, dtype=float))
-    t = np.asarray(times, dtype=float)[:, None]
-    val = np.zeros((t.shape[0], rms.size))
-    rate = np.zeros_like(val)
-    for ax, r in enumerate(rms):
-        w = 2 * np.pi / rng.uniform(*periods, n)
-        ph = rng.uniform(0, 2 * np.pi, n)
-        a = r * math.sqrt(2.0 / n)
-        val[:, ax] = a * np.sin(w * t + ph).sum(1)
-        rate[:, ax] = a * (w * np.cos(w * t + ph)).sum(1)
-    return val, rate
+    phase (drawn once from ``rng``), scaled to RMS ``rms`` per axis; called with times, its
+    values and rates (len(times), len(rms))."""
+
+    def __init__(self, rng, rms, periods, n=3):
+        self.rms = np.atleast_1d(np.asarray(rms, dtype=float))
+        self.w, self.ph = [], []
+        for _ in self.rms:
+            self.w.append(2 * np.pi / rng.uniform(*periods, n))
+            self.ph.append(rng.uniform(0, 2 * np.pi, n))
+        self.a = self.rms * math.sqrt(2.0 / n)
+
+    def __call__(self, times):
+        t = np.asarray(times, dtype=float)[:, None]
+        val = np.zeros((t.shape[0], self.rms.size))
+        rate = np.zeros_like(val)
+        for ax, (w, ph) in enumerate(zip(self.w, self.ph)):
+            val[:, ax] = self.a[ax] * np.sin(w * t + ph).sum(1)
+            rate[:, ax] = self.a[ax] * (w * np.cos(w * t + ph)).sum(1)
+        return val, rate
 
 
 def pos_accuracy_of(p: Preset):
@@ -211,8 +218,8 @@ class _MocoStrip:
     R(t) + e(t) about R's constant velocity with the processing Doppler (the strip's). The
     scenes deliver R(t) and its velocity, and the annotated Doppler."""
 
-    def __init__(self, rng, p: Preset, start_geo, heading, enu0, sign, offset, drift, t_mid,
-                 margin_s, si):
+    def __init__(self, rng, p: Preset, start_geo, heading, enu0, offset, drift, t_mid,
+                 margin_s):
         self.p, self.enu0, self.offset, self.drift, self.t_mid = p, enu0, offset, drift, t_mid
         self.args = (math.degrees(start_geo[0]), math.degrees(start_geo[1]), p.flight_height_m,
                      heading, p.speed_mps)
@@ -220,8 +227,10 @@ class _MocoStrip:
         t = np.arange(-margin_s - 10.0, span + margin_s + 10.0, 0.5)
         # one random draw per strip: the turbulence (cross-track = north for east/west
         # lines, vertical) and the POS wander, as functions evaluated at any time
-        self.turb_seed = int(rng.integers(2 ** 31))
-        self.wander_seed = int(rng.integers(2 ** 31))
+        self.turbulence = _Sinusoids(np.random.default_rng(int(rng.integers(2 ** 31))),
+                                     p.turbulence_m, p.turbulence_period_s)
+        self.wander = _Sinusoids(np.random.default_rng(int(rng.integers(2 ** 31))),
+                                 [p.scene_offset_sigma_m] * 3, p.pos_wander_period_s)
         pos = self.pos_track(t)[0]
         # the reference track: the straight line closest to the POS over the strip
         a = np.column_stack([np.ones_like(t), t - t_mid])
@@ -230,18 +239,15 @@ class _MocoStrip:
         self.deviation_rms = np.sqrt(np.mean((pos - a @ coef) ** 2))
 
     def _turbulence(self, t):
-        p = self.p
-        v, r = _sinusoids(np.random.default_rng(self.turb_seed), t, p.turbulence_m,
-                          p.turbulence_period_s)
+        """ENU deviation and rate: no along-track part, north (cross-track) and up."""
+        v, r = self.turbulence(t)
         z = np.zeros((len(t), 1))
-        return np.hstack([z, v[:, :1], v[:, 1:]]), np.hstack([z, r[:, :1], r[:, 1:]])
+        return np.hstack([z, v]), np.hstack([z, r])
 
     def pos_error(self, t):
         """e(t), ENU (n, 3) metres: truth = POS + e (SPEC 6 sign)."""
-        p = self.p
-        w = _sinusoids(np.random.default_rng(self.wander_seed), t, [p.scene_offset_sigma_m] * 3,
-                       p.pos_wander_period_s)[0]
-        return self.offset + self.drift * (np.asarray(t)[:, None] - self.t_mid) + w
+        return (self.offset + self.drift * (np.asarray(t)[:, None] - self.t_mid)
+                + self.wander(t)[0])
 
     def pos_track(self, t):
         """The POS positions and velocities (ECEF): the true (turbulent) track minus e."""
@@ -311,6 +317,7 @@ def simulate_block(p: Preset, seed: int = 0) -> Block:
     lead = 1000.0  # metres of flight before the area
 
     scenes, truths, errors = [], [], {"strips": {}, "scenes": {}}
+    accuracy = pos_accuracy_of(p)
     strips = [("E", k + 1, y, 90.0, p.dopplers_east_hz[k % len(p.dopplers_east_hz)])
               for k, y in enumerate(y_east)]
     strips += [("W", k + 1, y, 270.0, p.dopplers_west_hz[k % len(p.dopplers_west_hz)])
@@ -335,8 +342,8 @@ def simulate_block(p: Preset, seed: int = 0) -> Block:
         yaw = -math.atan(mid_r * sinb / math.sqrt(mid_r ** 2 - h_above ** 2))
         moco = p.error_model == "motion-compensation"
         if moco:
-            track = _MocoStrip(rng, p, gs, heading, enu0, sign, strip_offset, strip_drift,
-                               t_strip_mid, margin_s, si)
+            track = _MocoStrip(rng, p, gs, heading, enu0, strip_offset, strip_drift,
+                               t_strip_mid, margin_s)
             df_strip = rng.normal(0, p.doppler_error_hz)
             errors["strips"][strip].update(track.record(), doppler_annotation_error_hz=df_strip)
             del errors["strips"][strip]["velocity_bias_enu_mps"]
@@ -350,39 +357,36 @@ def simulate_block(p: Preset, seed: int = 0) -> Block:
                               p.azimuth_pixel_m)
             att = Attitude.constant(math.radians(rng.normal(0, 0.05)),
                                     yaw + math.radians(rng.normal(0, 0.05)))
+            f_user = f_true = fd
             if moco:
                 tpos, tvel, ppos, pvel = track.scene(times)
                 df = df_strip + rng.normal(0, p.scene_doppler_error_hz)
                 errors["scenes"][sid] = {"doppler_annotation_error_hz": df}
-                common = dict(id=sid, sensor=p.sensor, epoch=str(epoch) + "Z",
-                              radar=Radar(p.wavelength_m, "right"), image=image, strip=strip)
-                scenes.append(Scene(trajectory=Trajectory(times, ppos, pvel), attitude=att,
-                                    doppler=Doppler(p.near_range_m, np.array([fd + df])),
-                                    pos_accuracy=pos_accuracy_of(p), **common))
-                truths.append(Scene(trajectory=Trajectory(times, tpos, tvel), attitude=att,
-                                    doppler=Doppler(p.near_range_m, np.array([fd])), **common))
-                continue
-            tpos, tvel = synthetic.airborne_track(
-                math.degrees(gs[0]), math.degrees(gs[1]), p.flight_height_m, heading,
-                p.speed_mps, times, wobble_m=(p.wobble_m, 0.7 * p.wobble_m),
-                wobble_period_s=23.0 + 3 * si)
-            scene_offset = rng.normal(0, p.scene_offset_sigma_m, 3)
-            tau = times[:, None] - t_strip_mid
-            delta_enu = strip_offset + scene_offset + strip_drift * tau
-            # truth = POS + delta (SPEC 6 sign): the POS positions are the truth minus delta
-            ppos = tpos - delta_enu @ enu0
-            # POS velocities know no wobble: use the nominal straight-line velocity
-            _, nominal_v = synthetic.airborne_track(math.degrees(gs[0]), math.degrees(gs[1]),
-                                                    p.flight_height_m, heading, p.speed_mps,
-                                                    times)
-            pvel = nominal_v - (strip_drift + vel_bias) @ enu0
-            errors["scenes"][sid] = {"position_offset_enu_m": scene_offset.tolist()}
+                f_user = fd + df
+            else:
+                tpos, tvel = synthetic.airborne_track(
+                    math.degrees(gs[0]), math.degrees(gs[1]), p.flight_height_m, heading,
+                    p.speed_mps, times, wobble_m=(p.wobble_m, 0.7 * p.wobble_m),
+                    wobble_period_s=23.0 + 3 * si)
+                scene_offset = rng.normal(0, p.scene_offset_sigma_m, 3)
+                tau = times[:, None] - t_strip_mid
+                delta_enu = strip_offset + scene_offset + strip_drift * tau
+                # truth = POS + delta (SPEC 6 sign): the POS positions are the truth minus delta
+                ppos = tpos - delta_enu @ enu0
+                # POS velocities know no wobble: use the nominal straight-line velocity
+                _, nominal_v = synthetic.airborne_track(math.degrees(gs[0]),
+                                                        math.degrees(gs[1]), p.flight_height_m,
+                                                        heading, p.speed_mps, times)
+                pvel = nominal_v - (strip_drift + vel_bias) @ enu0
+                errors["scenes"][sid] = {"position_offset_enu_m": scene_offset.tolist()}
             common = dict(id=sid, sensor=p.sensor, epoch=str(epoch) + "Z",
-                          radar=Radar(p.wavelength_m, "right"), image=image,
-                          doppler=Doppler(p.near_range_m, np.array([fd])), strip=strip)
-            scenes.append(Scene(trajectory=Trajectory(times, ppos, pvel), attitude=att,
-                                pos_accuracy=pos_accuracy_of(p), **common))
-            truths.append(Scene(trajectory=Trajectory(times, tpos, tvel), attitude=att, **common))
+                          radar=Radar(p.wavelength_m, "right"), image=image, strip=strip,
+                          attitude=att)
+            scenes.append(Scene(trajectory=Trajectory(times, ppos, pvel),
+                                doppler=Doppler(p.near_range_m, np.array([f_user])),
+                                pos_accuracy=accuracy, **common))
+            truths.append(Scene(trajectory=Trajectory(times, tpos, tvel),
+                                doppler=Doppler(p.near_range_m, np.array([f_true])), **common))
 
     # points: a known grid (GCP candidates and check points) and random tie points
     kg = p.known_grid

@@ -66,6 +66,23 @@ def test_the_sentinel1_reader_finds_the_calibration():
     assert sc.calibration is not None and sc.calibration.defines("sigma0")
 
 
+def utm_at(m, line, col, height=300.0):
+    """(UTM CRS, x, y) of the ground point of image pixel (line, col) at ``height``."""
+    c = image_to_ground(m, [line], [col], height=height).ecef
+    lon, lat, _ = from_ecef(c)
+    crs = utm_crs(lon[0], lat[0])
+    x0, y0 = transform_xy(lon, lat, "EPSG:4326", crs)
+    return crs, float(x0[0]), float(y0[0])
+
+
+def write_raster(path, data, crs=None, transform=None):
+    """A one-band GeoTIFF of ``data`` (georeferenced when ``crs`` is given)."""
+    geo = {"crs": crs.to_wkt(), "transform": transform} if crs is not None else {}
+    with rasterio.open(path, "w", driver="GTiff", width=data.shape[1], height=data.shape[0],
+                       count=1, dtype=data.dtype.name, **geo) as ds:
+        ds.write(data[None])
+
+
 def plane_setup(tmp_path, slope_e=0.0, slope_n=0.0, doppler=0.0):
     """A zero-Doppler airborne scene (east-flying, looking south) of a constant image over a
     planar DEM h = 300 + slope_e * east + slope_n * north (UTM metres)."""
@@ -73,20 +90,13 @@ def plane_setup(tmp_path, slope_e=0.0, slope_n=0.0, doppler=0.0):
                                   near_range_m=3400.0)
     sc = replace(sc, calibration=Calibration("constant", beta0_scale=1.0))
     m = models.SensorModel(sc, "rd")
-    c = image_to_ground(m, [LINES / 2], [COLS / 2], height=300.0).ecef
-    lon, lat, _ = from_ecef(c)
-    crs = utm_crs(lon[0], lat[0])
-    x0, y0 = transform_xy(lon, lat, "EPSG:4326", crs)
+    crs, x0, y0 = utm_at(m, LINES / 2, COLS / 2)
     n = 300
-    tr = from_origin(float(x0[0]) - 1500, float(y0[0]) + 1500, 10.0, 10.0)
+    tr = from_origin(x0 - 1500, y0 + 1500, 10.0, 10.0)
     cols, rows = np.meshgrid(np.arange(n), np.arange(n))
     h = 300.0 + slope_e * (cols * 10.0 - 1500) - slope_n * (rows * 10.0 - 1500)
-    with rasterio.open(tmp_path / "dem.tif", "w", driver="GTiff", width=n, height=n, count=1,
-                       dtype="float64", crs=crs.to_wkt(), transform=tr) as ds:
-        ds.write(h[None])
-    with rasterio.open(tmp_path / "one.tif", "w", driver="GTiff", width=COLS, height=LINES,
-                       count=1, dtype="float32") as ds:
-        ds.write(np.ones((1, LINES, COLS), np.float32))
+    write_raster(tmp_path / "dem.tif", h.astype(np.float64), crs, tr)
+    write_raster(tmp_path / "one.tif", np.ones((LINES, COLS), np.float32))
     return m, read_dem(tmp_path / "dem.tif"), crs
 
 
@@ -172,23 +182,16 @@ def test_a_rendered_gamma0_map_comes_back(tmp_path):
                                   near_range_m=3500.0)
     sc = replace(sc, calibration=Calibration("constant", beta0_scale=1.0))
     m = models.SensorModel(sc, "rcd")
-    c = image_to_ground(m, [350.0], [400.0], height=300.0).ecef
-    lon, lat, _ = from_ecef(c)
-    crs = utm_crs(lon[0], lat[0])
-    x0, y0 = transform_xy(lon, lat, "EPSG:4326", crs)
+    crs, x0, y0 = utm_at(m, 350.0, 400.0)
     n = 500
-    tr = from_origin(float(x0[0]) - 2500, float(y0[0]) + 2500, 10.0, 10.0)
+    tr = from_origin(x0 - 2500, y0 + 2500, 10.0, 10.0)
     xx, yy = np.meshgrid(np.arange(n) * 10.0, np.arange(n) * 10.0)
     h = 300 + 25 * np.sin(xx / 300.0) * np.cos(yy / 250.0)
-    with rasterio.open(tmp_path / "dem.tif", "w", driver="GTiff", width=n, height=n, count=1,
-                       dtype="float64", crs=crs.to_wkt(), transform=tr) as ds:
-        ds.write(h[None])
+    write_raster(tmp_path / "dem.tif", h.astype(np.float64), crs, tr)
     dem = read_dem(tmp_path / "dem.tif")
     centre = image_to_ground(m, [350.0], [400.0], dem=dem).ecef[0]
     amp = render_amplitude(m, dem, centre, seed=3, looks=16)
-    with rasterio.open(tmp_path / "one.tif", "w", driver="GTiff", width=800, height=700,
-                       count=1, dtype="float32") as ds:
-        ds.write(amp[None])
+    write_raster(tmp_path / "one.tif", amp.astype(np.float32))
     grid = ortho.output_grid(m, dem, 0.5)
     single_scene_ortho(m, tmp_path / "one.tif", dem, grid, tmp_path / "r.tif",
                        ortho.OrthoOptions(radiometry="gamma0-rtc", layers=("mask",),
@@ -292,22 +295,15 @@ def test_layover_area_does_not_depend_on_the_tiling(tmp_path):
                                   near_range_m=3100.0)
     sc = replace(sc, calibration=Calibration("constant", beta0_scale=1.0))
     m = models.SensorModel(sc, "rd")
-    c = image_to_ground(m, [450], [900], height=300.0).ecef
-    lon, lat, _ = from_ecef(c)
-    crs = utm_crs(lon[0], lat[0])
-    x0, y0 = transform_xy(lon, lat, "EPSG:4326", crs)
+    crs, x0, y0 = utm_at(m, 450, 900)
     n = 700
-    tr = from_origin(float(x0[0]) - 350, float(y0[0]) + 350, 1.0, 1.0)
+    tr = from_origin(x0 - 350, y0 + 350, 1.0, 1.0)
     cols, rows = np.meshgrid(np.arange(n), np.arange(n))
     north = (n / 2 - rows).astype(float)           # metres north of the centre
     # a 40 m step along east-west whose steep (70 deg) face looks north, to the radar
     h = 300.0 + np.clip((20.0 - north) * np.tan(np.radians(70.0)), 0.0, 40.0)
-    with rasterio.open(tmp_path / "dem.tif", "w", driver="GTiff", width=n, height=n, count=1,
-                       dtype="float64", crs=crs.to_wkt(), transform=tr) as ds:
-        ds.write(h[None])
-    with rasterio.open(tmp_path / "one.tif", "w", driver="GTiff", width=1800, height=900,
-                       count=1, dtype="float32") as ds:
-        ds.write(np.ones((1, 900, 1800), np.float32))
+    write_raster(tmp_path / "dem.tif", h, crs, tr)
+    write_raster(tmp_path / "one.tif", np.ones((900, 1800), np.float32))
     dem = read_dem(tmp_path / "dem.tif")
     grid = ortho.output_grid(m, dem, 1.0)
     out = {}

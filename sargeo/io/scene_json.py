@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -114,8 +115,8 @@ def scene_from_dict(d: dict, source: str = "scene") -> Scene:
                               source=str(source))
         acc = None
         if d.get("pos_accuracy") is not None:
-            _check_keys(source, d["pos_accuracy"], "pos_accuracy", set(PosAccuracy.FIELDS),
-                        {"position_m"})
+            _check_keys(source, d["pos_accuracy"], "pos_accuracy",
+                        {f.name for f in fields(PosAccuracy)}, {"position_m"})
             acc = PosAccuracy(**d["pos_accuracy"])
         return Scene(
             id=d["id"], sensor=d["sensor"], epoch=_epoch(source, d["epoch"]),
