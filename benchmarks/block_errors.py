@@ -52,12 +52,7 @@ def free_net(seed_list):
         b = simulate.simulate_block(simulate.preset("dengfeng"), seed)
         pri = Priors.from_scenes(b.scenes)
         prob = problem(b, "0")
-        bare = adjustment.BlockProblem(prob.scenes, prob.point_ids,
-                                       np.full_like(prob.known_ecef, np.nan),
-                                       prob.known_sigma_enu, np.zeros_like(prob.control),
-                                       prob.meas_point, prob.meas_scene, prob.meas_line,
-                                       prob.meas_column, prob.meas_sigma)
-        pts = adjustment.initial_points(bare, adjustment.AdjustmentOptions())
+        pts = adjustment.pos_intersection(prob)
         r = list(check_rms(b, pts, b.known & np.isfinite(pts[:, 0])))
         sd = []
         for selfcal in (False, True):

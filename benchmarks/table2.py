@@ -84,12 +84,7 @@ def main():
     for east_only in (True, False):
         name = "east only" if east_only else "both directions"
         prob = problem(block, "0", east_only)
-        bare = adjustment.BlockProblem(prob.scenes, prob.point_ids,
-                                       np.full_like(prob.known_ecef, np.nan),
-                                       prob.known_sigma_enu, np.zeros_like(prob.control),
-                                       prob.meas_point, prob.meas_scene, prob.meas_line,
-                                       prob.meas_column, prob.meas_sigma)
-        pts = adjustment.initial_points(bare, adjustment.AdjustmentOptions(model=a.model))
+        pts = adjustment.pos_intersection(prob, adjustment.AdjustmentOptions(model=a.model))
         mask = block.known & np.isfinite(pts[:, 0])
         rows.append((name, "unadjusted (POS)", "-", *check_rms(block, pts, mask), np.nan, np.nan,
                      int(mask.sum())))

@@ -605,6 +605,16 @@ def _solve_large(red: "_Reduced", rhs) -> np.ndarray:
     return x, factors
 
 
+def pos_intersection(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions()
+                     ) -> np.ndarray:
+    """Every point intersected from all its rays with the POS orientation, no coordinate
+    known: the unadjusted stereo positioning an adjustment is compared with."""
+    from dataclasses import replace
+    bare = replace(problem, known_ecef=np.full_like(problem.known_ecef, np.nan),
+                   control=np.zeros_like(problem.control))
+    return initial_points(bare, opts)
+
+
 def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, height=None,
                    iterations: int = 4, solver: Optional["_Solver"] = None) -> np.ndarray:
     """Initial coordinates: published ones for known points; for the others one ray to a

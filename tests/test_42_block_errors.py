@@ -196,12 +196,7 @@ def test_free_net_with_the_stated_priors_is_not_worse_than_the_pos(seed):
     b = simulate.simulate_block(simulate.preset("small"), seed)
     pri = Priors.from_scenes(b.scenes)
     prob = problem_of(b, "0")
-    bare = adjustment.BlockProblem(prob.scenes, prob.point_ids,
-                                   np.full_like(prob.known_ecef, np.nan), prob.known_sigma_enu,
-                                   np.zeros_like(prob.control), prob.meas_point,
-                                   prob.meas_scene, prob.meas_line, prob.meas_column,
-                                   prob.meas_sigma)
-    pts = adjustment.initial_points(bare, adjustment.AdjustmentOptions())
+    pts = adjustment.pos_intersection(prob)
     pos = check_rms(b, pts, b.known & np.isfinite(pts[:, 0]))
     for selfcal in (False, True):
         res = adjustment.adjust(prob, adjustment.AdjustmentOptions(
