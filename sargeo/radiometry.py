@@ -281,34 +281,34 @@ def accumulate_area(line, col, ecef, sensor, up, r0, c0, out, threads):
     if R < 2 or C < 2:
         return
     nchunk = min(threads, max(1, (R - 1) // 16))
-    parts = np.zeros((nchunk,) + out.shape)
     accs = np.zeros((nchunk, rows, cols + 2))
     dens = np.zeros((2, R - 1, C - 1))
     for k in nb.prange(nchunk):
-        facet_densities(line, col, ecef, sensor, up, r0, c0, parts[k], dens,
+        facet_densities(line, col, ecef, sensor, up, r0, c0, accs[k], dens,
                         (R - 1) * k // nchunk, (R - 1) * (k + 1) // nchunk)
     for k in nb.prange(nchunk):
         cell_edges(line, col, dens, r0, c0, accs[k], (R - 1) * k // nchunk,
                    (R - 1) * (k + 1) // nchunk)
-    for k in range(nchunk):
-        out += parts[k]
-        for i in range(rows):
-            run = 0.0
-            for j in range(cols):
+    for i in nb.prange(rows):
+        run = 0.0
+        for j in range(cols):
+            for k in range(nchunk):
                 run += accs[k, i, j]
-                out[i, j] += run
+            out[i, j] += run
 
 
 @nb.njit(cache=True, nogil=True)
-def facet_densities(line, col, ecef, sensor, up, r0, c0, out, dens, row_a, row_b):
+def facet_densities(line, col, ecef, sensor, up, r0, c0, acc, dens, row_a, row_b):
     """The first pass of :func:`accumulate_area` over cell rows ``row_a`` to ``row_b`` - 1:
     each lit triangle's area per unit of its signed radar area into ``dens[t, i, j]`` (t 0:
     corners (0, 0), (0, 1), (1, 1) of cell (i, j); t 1: (0, 0), (1, 1), (1, 0)), 0 for
-    triangles that add nothing to ``out``'s pixels (facing away, not imaged, a corner
-    without a position, wholly outside). A triangle inside one pixel, or degenerate (a fold
-    line), goes whole into that pixel of ``out`` and gets 0 too."""
+    triangles that add nothing to the pixels of the accumulation buffer ``acc`` (facing
+    away, not imaged, a corner without a position, wholly outside). A triangle inside one
+    pixel, or degenerate (a fold line), goes whole into that pixel (a delta in ``acc``) and
+    gets 0 too."""
     R, C = line.shape
-    rows, cols = out.shape
+    rows = acc.shape[0]
+    cols = acc.shape[1] - 2
     ll = np.empty(3)
     cc = np.empty(3)
     tri = ((0, 0, 0, 1, 1, 1), (0, 0, 1, 1, 1, 0))
@@ -331,7 +331,7 @@ def facet_densities(line, col, ecef, sensor, up, r0, c0, out, dens, row_a, row_b
                 k0 = int(math.floor(min(cc[0], cc[1], cc[2]) + 0.5))
                 k1 = int(math.floor(max(cc[0], cc[1], cc[2]) + 0.5))
                 if i1 < r0 or i0 >= r0 + rows or k1 < c0 or k0 >= c0 + cols:
-                    continue      # wholly outside ``out`` (a facet of the layover margin)
+                    continue      # wholly outside ``acc`` (a facet of the layover margin)
                 # area vector of the facet, turned to the side of ``up``
                 ux = ecef[ib, jb, 0] - ecef[ia, ja, 0]
                 uy = ecef[ib, jb, 1] - ecef[ia, ja, 1]
@@ -359,7 +359,8 @@ def facet_densities(line, col, ecef, sensor, up, r0, c0, out, dens, row_a, row_b
                     p = int(math.floor((ll[0] + ll[1] + ll[2]) / 3 + 0.5)) - r0
                     q = int(math.floor((cc[0] + cc[1] + cc[2]) / 3 + 0.5)) - c0
                     if 0 <= p < rows and 0 <= q < cols:
-                        out[p, q] += proj
+                        acc[p, q] += proj        # the prefix sum along the row: a delta
+                        acc[p, q + 1] -= proj
                     continue
                 dens[t, i, j] = -2.0 * proj / area2
 
@@ -452,8 +453,10 @@ def _track_positions(t, t0, dt, st, out):
 
 def _geocode_around(model, grid, tile, ext, dem, inner):
     """(line, column) of every pixel of ``ext`` (a tile around ``tile``), those of ``tile``
-    being ``inner`` (already computed): the ring of margins is geocoded strip by strip."""
-    from .ortho import Tile, geocode_tile_fast
+    being ``inner`` (already computed): the ring of margins is geocoded strip by strip, a
+    thin strip with nodes closer together (no more than half its width apart)."""
+    from .ortho import Tile, geocode_tile_fast, node_step
+    step = node_step(model, grid)
     line = np.full((ext.rows, ext.cols), np.nan)
     col = np.full((ext.rows, ext.cols), np.nan)
     top, left = tile.row0 - ext.row0, tile.col0 - ext.col0
@@ -466,7 +469,8 @@ def _geocode_around(model, grid, tile, ext, dem, inner):
     for a, b, c, d in strips:
         if b > a and d > c:
             sl, sc, _ = geocode_tile_fast(model, grid, Tile(ext.row0 + a, ext.col0 + c, b - a,
-                                                            d - c), dem)
+                                                            d - c), dem,
+                                          step=max(2, min(step, (b - a) // 2, (d - c) // 2)))
             line[a:b, c:d] = sl
             col[a:b, c:d] = sc
     return line, col
@@ -477,20 +481,19 @@ def illuminated_ratio(model, grid, tile, dem, window, margins, inner):
     DEM facet of the output grid within ``margins`` (top, bottom, left, right pixels) around
     ``tile`` that the radar sees, projected on the plane perpendicular to the look direction,
     summed per radar pixel (:func:`accumulate_area`), over the pixel's slant-plane area.
-    ``inner``: the tile's own (line, column), as the ortho computed them."""
+    ``inner``: the tile's own (line, column), as the ortho computed them. Only the ratios of
+    the pixels the tile's own pixels are resampled from are complete: the facets that
+    cannot reach those (:func:`reaching_part`) are left out."""
     from .ortho import Tile, ground_points
     top, bottom, left, right = margins
     ext = Tile(tile.row0 - top, tile.col0 - left, tile.rows + top + bottom,
                tile.cols + left + right)
-    line, col = _geocode_around(model, grid, tile, ext, dem, inner)
     r0, r1, c0, c1 = window
     acc = np.zeros((r1 - r0, c1 - c0))
-    crop = _reaching(line, col, window)
-    if crop is None:
+    ext = reaching_part(model, grid, tile, ext, dem, window, inner)
+    if ext is None:
         return acc
-    a0, a1, b0, b1 = crop
-    ext = Tile(ext.row0 + a0, ext.col0 + b0, a1 - a0, b1 - b0)
-    line, col = line[a0:a1, b0:b1], col[a0:a1, b0:b1]
+    line, col = _geocode_around(model, grid, tile, ext, dem, inner)
     ecef, up, _ = ground_points(grid, ext, dem)
     t, _, _ = model.image_times(line, col)
     sensor = sensor_at(model, t)
@@ -500,20 +503,42 @@ def illuminated_ratio(model, grid, tile, dem, window, margins, inner):
     return acc / beta_area(model, np.arange(r0, r1), np.arange(c0, c1))
 
 
-def _reaching(line, col, window):
-    """(row0, row1, col0, col1) of the part of a grid of ground points (their image
-    positions ``line``, ``col``) whose facets can reach the radar pixels ``window``: the
-    bounding box of the points within one facet's extent of it (a facet lies within twice
-    the largest step between neighbouring points of each of its corners), plus one point;
-    None when none can."""
-    r0, r1, c0, c1 = window
-    box = _reach_box(np.ascontiguousarray(line), np.ascontiguousarray(col), float(r0),
-                     float(r1), float(c0), float(c1))
-    return None if box[0] < 0 else tuple(int(v) for v in box)
+def reaching_part(model, grid, tile, ext, dem, window, inner, coarse: int = 4):
+    """The part of ``ext`` (a tile around ``tile``, as a tile that holds ``tile``) whose
+    facets can reach a radar pixel the tile's own pixels (their image positions ``inner``)
+    are resampled from; None when the tile is not imaged. The ring around the tile is
+    geocoded with nodes ``coarse`` times farther apart than the ortho's; the largest error
+    its check finds pads the test (the whole of ``ext`` if the check fails). A point
+    reaches when it lies within its facets' extent of the tile's footprint in the image:
+    per image line of ``window`` = (r0, r1, c0, c1), the columns from the least to the
+    greatest of the tile's pixels on it (:func:`_reach_box`)."""
+    from .ortho import Tile, geocode_tile_fast, node_step
+    if not np.isfinite(inner[0]).any():
+        return None
+    line, col, err = geocode_tile_fast(model, grid, ext, dem,
+                                       step=coarse * node_step(model, grid),
+                                       tolerance_px=math.inf)
+    if not math.isfinite(err):
+        return ext
+    top, left = tile.row0 - ext.row0, tile.col0 - ext.col0
+    line[top:top + tile.rows, left:left + tile.cols] = inner[0]
+    col[top:top + tile.rows, left:left + tile.cols] = inner[1]
+    box = _reach_box(np.ascontiguousarray(line), np.ascontiguousarray(col), top, left,
+                     tile.rows, tile.cols, int(window[0]), int(window[1]), 2.0 * err + 0.5)
+    if box[1] < 0:
+        box = (top, top, left, left)
+    a0, a1 = min(int(box[0]), top), max(int(box[1]), top + tile.rows)
+    b0, b1 = min(int(box[2]), left), max(int(box[3]), left + tile.cols)
+    return Tile(ext.row0 + a0, ext.col0 + b0, a1 - a0, b1 - b0)
 
 
 @nb.njit(cache=True, nogil=True)
-def _reach_box(line, col, r0, r1, c0, c1):
+def _reach_box(line, col, top, left, rows, cols, r0, r1, extra):
+    """(row0, row1, col0, col1) of the points of a grid of ground points (their image
+    positions ``line``, ``col``) that lie within one facet's extent (twice the largest step
+    between neighbouring points, plus 2 and ``extra`` pixels) of the footprint of the
+    sub-grid at (``top``, ``left``) of ``rows`` x ``cols`` in image lines ``r0`` to ``r1``
+    - 1, plus one point around; row1 = -1 when none does."""
     R, C = line.shape
     step = 0.0
     for i in range(R):
@@ -527,17 +552,38 @@ def _reach_box(line, col, r0, r1, c0, c1):
                 d = max(abs(line[i, j + 1] - a), abs(col[i, j + 1] - b))
                 if d > step:
                     step = d
-    pad = 2.0 * step + 2.0
-    lo_l, hi_l, lo_c, hi_c = r0 - 0.5 - pad, r1 - 0.5 + pad, c0 - 0.5 - pad, c1 - 0.5 + pad
+    pad = 2.0 * step + 2.0 + extra
+    p = int(math.ceil(pad))
+    n = r1 - r0 + 2 * p
+    lo = np.full(n, np.inf)
+    hi = np.full(n, -np.inf)
+    for i in range(top, top + rows):
+        for j in range(left, left + cols):
+            a = line[i, j]
+            if a == a and col[i, j] == col[i, j]:
+                k = min(max(int(math.floor(a + 0.5)) - r0 + p, 0), n - 1)
+                lo[k] = min(lo[k], col[i, j])
+                hi[k] = max(hi[k], col[i, j])
+    # each line: the least and greatest columns within p lines of it
+    lo2 = np.full(n, np.inf)
+    hi2 = np.full(n, -np.inf)
+    for k in range(n):
+        for q in range(max(k - p, 0), min(k + p + 1, n)):
+            lo2[k] = min(lo2[k], lo[q])
+            hi2[k] = max(hi2[k], hi[q])
     i0, i1, j0, j1 = R, -1, C, -1
     for i in range(R):
         for j in range(C):
             a, b = line[i, j], col[i, j]
-            if lo_l <= a <= hi_l and lo_c <= b <= hi_c:
-                i0 = min(i0, i)
-                i1 = max(i1, i)
-                j0 = min(j0, j)
-                j1 = max(j1, j)
+            if not (a == a and b == b):
+                continue
+            k = int(math.floor(a + 0.5)) - r0 + p
+            if k < 0 or k >= n or not (lo2[k] - pad <= b <= hi2[k] + pad):
+                continue
+            i0 = min(i0, i)
+            i1 = max(i1, i)
+            j0 = min(j0, j)
+            j1 = max(j1, j)
     out = np.full(4, -1, np.int64)
     if i1 < 0:
         return out
