@@ -304,11 +304,12 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
     return line, col, err
 
 
-def ground_points(grid: OutputGrid, tile: Tile, dem: Dem, step: int = 16):
+def ground_points(grid: OutputGrid, tile: Tile, dem: Dem, step: int = 16, normals=True):
     """ECEF (rows, cols, 3) of the DEM surface under every pixel centre of ``tile``, the mean
-    ellipsoid normal (3,) and the ellipsoid normals (rows, cols, 3): the ellipsoid point and
-    normal bilinear from nodes every ``step`` pixels (exact at the nodes, micrometres between
-    them), plus the DEM height along the normal (P = P0 + h n for geodetic coordinates)."""
+    ellipsoid normal (3,) and the ellipsoid normals (rows, cols, 3; None unless
+    ``normals``): the ellipsoid point and normal bilinear from nodes every ``step`` pixels
+    (exact at the nodes, micrometres between them), plus the DEM height along the normal
+    (P = P0 + h n for geodetic coordinates)."""
     from . import raster_kernels
     rows, cols = tile.rows, tile.cols
     if min(rows, cols) < 2:
@@ -324,9 +325,14 @@ def ground_points(grid: OutputGrid, tile: Tile, dem: Dem, step: int = 16):
     dcol, drow = dem.index_of(dx, dy)
     vals = np.concatenate([p0.T, n.T, dcol[None], drow[None]]).reshape(8, nr.size, nc.size)
     if nr.size < 2 or nc.size < 2:
-        out = vals
-    else:
-        out = raster_kernels.bilinear_nodes(nr, nc, vals, rows, cols)
+        h = dem.sample_index(vals[6], vals[7])
+        ecef = np.moveaxis(vals[0:3] + h[None] * vals[3:6], 0, -1)
+        return ecef, n.mean(0), np.moveaxis(vals[3:6], 0, -1) if normals else None
+    if not normals:
+        return (raster_kernels.surface_points(nr, nc, vals, dem.heights_m,
+                                              float(dem.geoid_offset_m), rows, cols),
+                n.mean(0), None)
+    out = raster_kernels.bilinear_nodes(nr, nc, vals, rows, cols)
     h = dem.sample_index(out[6], out[7])
     ecef = np.moveaxis(out[0:3] + h[None] * out[3:6], 0, -1)
     return ecef, n.mean(0), np.moveaxis(out[3:6], 0, -1)
@@ -737,21 +743,21 @@ def ellipsoid_incidence_cos(model, grid, tile, dem, line, col) -> np.ndarray:
     return np.einsum("...i,...i->...", look, normal / np.linalg.norm(normal, axis=-1)[..., None])
 
 
-def area_ratio_on_tile(model, grid, tile, dem, line, col) -> np.ndarray:
+def area_ratio_on_tile(model, grid, tile, dem, line, col, geometry=None) -> np.ndarray:
     """A_gamma / A_beta (:func:`sargeo.radiometry.illuminated_ratio`) of the radar pixels the
-    tile's pixels fall in, bilinear at every pixel (NaN where not imaged)."""
+    tile's pixels (image positions ``line``, ``col``) fall in, bilinear at every pixel (NaN
+    where not imaged). ``geometry``: the tile's
+    :class:`~sargeo.radiometry.AreaGeometry` if already computed with the tile's own."""
     import cv2
     from . import ortho_kernels
-    from .radiometry import illuminated_ratio, layover_margins_px
+    from .radiometry import area_geometry, illuminated_ratio
     out = np.full(line.shape, np.nan)
     if not np.isfinite(line).any():
         return out
-    im = model.scene.image
-    lmin, lmax, cmin, cmax = ortho_kernels.finite_bounds(line, col)
-    win = (max(int(math.floor(lmin)) - 2, 0), min(int(math.ceil(lmax)) + 3, im.lines),
-           max(int(math.floor(cmin)) - 2, 0), min(int(math.ceil(cmax)) + 3, im.columns))
-    ratio = illuminated_ratio(model, grid, tile, dem, win,
-                              layover_margins_px(model, dem, grid, tile), (line, col))
+    if geometry is None:
+        geometry = area_geometry(model, grid, tile, dem, inner=(line, col))
+    win = geometry.window
+    ratio = illuminated_ratio(model, grid, dem, geometry)
     mx, my = ortho_kernels.remap_maps(np.ascontiguousarray(line, np.float64),
                                       np.ascontiguousarray(col, np.float64), float(win[0]),
                                       float(win[2]), 1.0, 1.0)
@@ -779,9 +785,16 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
     holds, computed from the tile alone (so any tile can be computed anywhere, in any order,
     with the same result)."""
     err = 0.0
-    mask = inc = None
+    mask = inc = geometry = None
+    q = options.radiometry
+    want_area = q == "gamma0-rtc" or "area" in options.layers
     if not options.exact and "incidence" not in options.layers and "mask" not in options.layers:
-        line, col, err = geocode_tile_fast(model, grid, tile, dem)
+        if want_area:      # the tile geocoded with the margins its area needs
+            from .radiometry import area_geometry
+            geometry = area_geometry(model, grid, tile, dem)
+            (line, col), err = geometry.inner(), geometry.error_px
+        else:
+            line, col, err = geocode_tile_fast(model, grid, tile, dem)
     elif "mask" in options.layers:
         line, col, (inc, mask) = geocode_tile(model, grid, tile, dem,
                                               want_incidence="incidence" in options.layers,
@@ -790,7 +803,6 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
         line, col, inc = geocode_tile(model, grid, tile, dem,
                                       want_incidence="incidence" in options.layers)
     bands = list(range(1, layout.image_bands + 1))
-    q = options.radiometry
     cal = model.scene.calibration
     power = None
     if q != "dn":
@@ -813,8 +825,8 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
         sin_e = np.sqrt(np.clip(1.0 - cos_e ** 2, 0.0, 1.0))
         img = img * (sin_e if q == "sigma0" else sin_e / cos_e)[None]
     area = None
-    if q == "gamma0-rtc" or "area" in options.layers:
-        area = area_ratio_on_tile(model, grid, tile, dem, line, col)
+    if want_area:
+        area = area_ratio_on_tile(model, grid, tile, dem, line, col, geometry)
         if q == "gamma0-rtc":
             with np.errstate(divide="ignore", invalid="ignore"):
                 img = np.where(area[None] > 0, img / area[None], np.nan)

@@ -164,7 +164,7 @@ import numba as nb  # noqa: E402
 from . import _kernel_cache  # noqa: E402,F401 - the kernel cache, before any kernel
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _cells(acc, r, xa, xb, d):
     """A piece of edge inside row r of the accumulation buffer, x from xa to xb
     (0 <= x <= ncols, cell i spans [i, i + 1)), of signed height d: the area it leaves to
@@ -197,7 +197,7 @@ def _cells(acc, r, xa, xb, d):
     acc[r, x1i] += d * am
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _piece(acc, r, xs, xe, dy, ncols):
     """A row piece from xs to xe (linear) of signed height dy: split at x = 0 and x = ncols;
     left of 0 it covers every cell (delta at cell 0), right of ncols nothing."""
@@ -234,7 +234,7 @@ def _piece(acc, r, xs, xe, dy, ncols):
         _cells(acc, r, xs + t0 * dx, xs + t1 * dx, dy * (t1 - t0))
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _edge(acc, x0, y0, x1, y1, w, nrows, ncols):
     """The directed edge (x0, y0) -> (x1, y1) times w into the accumulation buffer."""
     if y0 == y1:
@@ -258,7 +258,7 @@ def _edge(acc, x0, y0, x1, y1, w, nrows, ncols):
         r += 1
 
 
-@nb.njit(cache=True, nogil=True, parallel=True)
+@nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def accumulate_area(line, col, ecef, sensor, up, r0, c0, out, threads):
     """Illuminated area (m^2) of the facets of a grid of ground points, projected on the plane
     perpendicular to the look direction, added into radar pixels ``out`` (first row r0,
@@ -297,7 +297,7 @@ def accumulate_area(line, col, ecef, sensor, up, r0, c0, out, threads):
             out[i, j] += run
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def facet_densities(line, col, ecef, sensor, up, r0, c0, acc, dens, row_a, row_b):
     """The first pass of :func:`accumulate_area` over cell rows ``row_a`` to ``row_b`` - 1:
     each lit triangle's area per unit of its signed radar area into ``dens[t, i, j]`` (t 0:
@@ -365,7 +365,7 @@ def facet_densities(line, col, ecef, sensor, up, r0, c0, acc, dens, row_a, row_b
                 dens[t, i, j] = -2.0 * proj / area2
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def cell_edges(line, col, dens, r0, c0, acc, row_a, row_b):
     """The second pass of :func:`accumulate_area` over cell rows ``row_a`` to ``row_b`` - 1:
     the three edges each cell owns (top (0, 0) -> (0, 1), left (1, 0) -> (0, 0), diagonal
@@ -476,60 +476,114 @@ def _geocode_around(model, grid, tile, ext, dem, inner):
     return line, col
 
 
-def illuminated_ratio(model, grid, tile, dem, window, margins, inner):
-    """A_gamma / A_beta of the radar pixels ``window`` = (r0, r1, c0, c1): the area of every
-    DEM facet of the output grid within ``margins`` (top, bottom, left, right pixels) around
-    ``tile`` that the radar sees, projected on the plane perpendicular to the look direction,
-    summed per radar pixel (:func:`accumulate_area`), over the pixel's slant-plane area.
-    ``inner``: the tile's own (line, column), as the ortho computed them. Only the ratios of
-    the pixels the tile's own pixels are resampled from are complete: the facets that
-    cannot reach those (:func:`reaching_part`) are left out."""
-    from .ortho import Tile, ground_points
-    top, bottom, left, right = margins
+@dataclass(frozen=True, eq=False)
+class AreaGeometry:
+    """What :func:`illuminated_ratio` needs of a tile: ``ext``, a tile around it holding
+    every facet that can reach a radar pixel of ``window`` = (r0, r1, c0, c1) that the
+    tile's own pixels are resampled from, and the image positions ``line``, ``col`` of the
+    pixels of ``ext`` (NaN: not imaged); ``error_px`` the largest error the check of their
+    interpolation found. ``window`` is None when the tile is not imaged."""
+
+    tile: object
+    ext: object
+    line: np.ndarray
+    col: np.ndarray
+    window: Optional[tuple]
+    error_px: float
+
+    def inner(self):
+        """(line, column) of the tile's own pixels."""
+        a, b = self.tile.row0 - self.ext.row0, self.tile.col0 - self.ext.col0
+        return (self.line[a:a + self.tile.rows, b:b + self.tile.cols],
+                self.col[a:a + self.tile.rows, b:b + self.tile.cols])
+
+
+def area_geometry(model, grid, tile, dem, inner=None, coarse: int = 4) -> AreaGeometry:
+    """The :class:`AreaGeometry` of ``tile``, with the tile's own image positions ``inner``
+    when given (the ring around it is then geocoded on its own), else geocoded with it. The
+    tile's layover margins (:func:`layover_margins_px`) are cut to the points whose facets
+    can reach the tile's footprint in the image (:func:`_reach_box`). Margins wider than
+    the tile are first geocoded with nodes ``coarse`` times farther apart than the
+    ortho's, and cut with the error its check finds as a pad (not at all if the check
+    fails), before the part that is left is geocoded at full accuracy."""
+    from .ortho import Tile, geocode_tile_fast, node_step
+    top, bottom, left, right = layover_margins_px(model, dem, grid, tile)
     ext = Tile(tile.row0 - top, tile.col0 - left, tile.rows + top + bottom,
                tile.cols + left + right)
-    r0, r1, c0, c1 = window
+    err = 0.0
+    if inner is None and ext.rows * ext.cols <= 2 * tile.rows * tile.cols:
+        line, col, err = geocode_tile_fast(model, grid, ext, dem)
+    else:
+        line, col, c_err = geocode_tile_fast(model, grid, ext, dem,
+                                             step=coarse * node_step(model, grid),
+                                             tolerance_px=math.inf)
+        if inner is not None:
+            _paste(line, col, tile, ext, inner)
+        if math.isfinite(c_err):
+            ext, line, col, _ = _cut(model, tile, ext, line, col, 2.0 * c_err + 0.5)
+        if inner is None:
+            line, col, err = geocode_tile_fast(model, grid, ext, dem)
+        else:
+            line, col = _geocode_around(model, grid, tile, ext, dem, inner)
+    ext, line, col, window = _cut(model, tile, ext, line, col, 0.0)
+    return AreaGeometry(tile, ext, np.ascontiguousarray(line), np.ascontiguousarray(col),
+                        window, err)
+
+
+def _paste(line, col, tile, ext, inner):
+    a, b = tile.row0 - ext.row0, tile.col0 - ext.col0
+    line[a:a + tile.rows, b:b + tile.cols] = inner[0]
+    col[a:a + tile.rows, b:b + tile.cols] = inner[1]
+
+
+def _window(model, line, col):
+    """The radar pixels (r0, r1, c0, c1) that bilinear resampling at image positions
+    ``line``, ``col`` reads, with a pixel to spare (None if none is finite)."""
+    from . import ortho_kernels
+    im = model.scene.image
+    lmin, lmax, cmin, cmax = ortho_kernels.finite_bounds(line, col)
+    if not math.isfinite(lmin):
+        return None
+    return (max(int(math.floor(lmin)) - 2, 0), min(int(math.ceil(lmax)) + 3, im.lines),
+            max(int(math.floor(cmin)) - 2, 0), min(int(math.ceil(cmax)) + 3, im.columns))
+
+
+def _cut(model, tile, ext, line, col, extra):
+    """``ext`` and the positions of its pixels cut to the points within their facets' extent
+    (and ``extra`` pixels) of the tile's footprint in the image, or to the tile alone; and
+    the tile's radar window (:func:`_window`)."""
+    from .ortho import Tile
+    a, b = tile.row0 - ext.row0, tile.col0 - ext.col0
+    inner = (line[a:a + tile.rows, b:b + tile.cols], col[a:a + tile.rows, b:b + tile.cols])
+    window = _window(model, *inner)
+    if window is None:
+        box = (a, a, b, b)
+    else:
+        box = _reach_box(np.ascontiguousarray(line), np.ascontiguousarray(col), a, b,
+                         tile.rows, tile.cols, window[0], window[1], extra)
+        if box[1] < 0:
+            box = (a, a, b, b)
+    a0, a1 = min(int(box[0]), a), max(int(box[1]), a + tile.rows)
+    b0, b1 = min(int(box[2]), b), max(int(box[3]), b + tile.cols)
+    return (Tile(ext.row0 + a0, ext.col0 + b0, a1 - a0, b1 - b0), line[a0:a1, b0:b1],
+            col[a0:a1, b0:b1], window)
+
+
+def illuminated_ratio(model, grid, dem, geometry: AreaGeometry):
+    """A_gamma / A_beta of the radar pixels ``geometry.window``: the area of every DEM facet
+    of the output grid in ``geometry.ext`` that the radar sees, projected on the plane
+    perpendicular to the look direction, summed per radar pixel (:func:`accumulate_area`),
+    over the pixel's slant-plane area. Only the ratios of the pixels the tile's own pixels
+    are resampled from are complete."""
+    from .ortho import ground_points
+    r0, r1, c0, c1 = geometry.window
     acc = np.zeros((r1 - r0, c1 - c0))
-    ext = reaching_part(model, grid, tile, ext, dem, window, inner)
-    if ext is None:
-        return acc
-    line, col = _geocode_around(model, grid, tile, ext, dem, inner)
-    ecef, up, _ = ground_points(grid, ext, dem)
+    line, col = geometry.line, geometry.col
+    ecef, up, _ = ground_points(grid, geometry.ext, dem, normals=False)
     t, _, _ = model.image_times(line, col)
-    sensor = sensor_at(model, t)
-    accumulate_area(np.ascontiguousarray(line), np.ascontiguousarray(col),
-                    np.ascontiguousarray(ecef), np.ascontiguousarray(sensor), up, r0, c0, acc,
+    accumulate_area(line, col, ecef, sensor_at(model, t), up, r0, c0, acc,
                     nb.get_num_threads())
     return acc / beta_area(model, np.arange(r0, r1), np.arange(c0, c1))
-
-
-def reaching_part(model, grid, tile, ext, dem, window, inner, coarse: int = 4):
-    """The part of ``ext`` (a tile around ``tile``, as a tile that holds ``tile``) whose
-    facets can reach a radar pixel the tile's own pixels (their image positions ``inner``)
-    are resampled from; None when the tile is not imaged. The ring around the tile is
-    geocoded with nodes ``coarse`` times farther apart than the ortho's; the largest error
-    its check finds pads the test (the whole of ``ext`` if the check fails). A point
-    reaches when it lies within its facets' extent of the tile's footprint in the image:
-    per image line of ``window`` = (r0, r1, c0, c1), the columns from the least to the
-    greatest of the tile's pixels on it (:func:`_reach_box`)."""
-    from .ortho import Tile, geocode_tile_fast, node_step
-    if not np.isfinite(inner[0]).any():
-        return None
-    line, col, err = geocode_tile_fast(model, grid, ext, dem,
-                                       step=coarse * node_step(model, grid),
-                                       tolerance_px=math.inf)
-    if not math.isfinite(err):
-        return ext
-    top, left = tile.row0 - ext.row0, tile.col0 - ext.col0
-    line[top:top + tile.rows, left:left + tile.cols] = inner[0]
-    col[top:top + tile.rows, left:left + tile.cols] = inner[1]
-    box = _reach_box(np.ascontiguousarray(line), np.ascontiguousarray(col), top, left,
-                     tile.rows, tile.cols, int(window[0]), int(window[1]), 2.0 * err + 0.5)
-    if box[1] < 0:
-        box = (top, top, left, left)
-    a0, a1 = min(int(box[0]), top), max(int(box[1]), top + tile.rows)
-    b0, b1 = min(int(box[2]), left), max(int(box[3]), left + tile.cols)
-    return Tile(ext.row0 + a0, ext.col0 + b0, a1 - a0, b1 - b0)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -594,47 +648,75 @@ def _reach_box(line, col, top, left, rows, cols, r0, r1, extra):
     return out
 
 
-def layover_margins_px(model, dem, grid, tile):
+def layover_margins_px(model, dem, grid, tile, cap: int = 512):
     """(top, bottom, left, right) output pixels around a tile whose facets can lay over into
-    its radar pixels. A facet shares its range with a point ``d = dh cot(i)`` farther or
-    nearer in ground range (dh their height difference, i the incidence angle), in its
-    azimuth: the relief of the DEM under and around the tile times the cotangent of the
-    smallest incidence at the tile's corners, on both sides along the ground-range
-    direction; 2 pixels across it."""
+    its radar pixels. The points that share a point's range and Doppler lie on a circle
+    about the velocity, so a facet lays over along the horizontal perpendicular to the
+    track: it shares its range with a point ``d = dh cot(i)`` farther or nearer (dh their
+    height difference, i the incidence angle in the plane perpendicular to the track), at
+    most the relief of the DEM within the margins times the cotangent of the smallest
+    incidence at the corners of the tile and of the margins, on both sides along that
+    perpendicular; 2 pixels across it. The margins start at ``cap`` pixels and shrink with
+    the relief within them until they no longer do."""
     from .geodesy import enu_basis, geodetic, geodetic_to_ecef, transform_xy
     from .io.raster import pixel_centres
-    r = np.array([tile.row0, tile.row0, tile.row0 + tile.rows, tile.row0 + tile.rows], float)
-    c = np.array([tile.col0, tile.col0 + tile.cols, tile.col0, tile.col0 + tile.cols], float)
-    x, y = pixel_centres(grid.transform, r, c)
-    lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
-    dx, dy = transform_xy(lon, lat, "EPSG:4326", dem.crs)
-    dc, dr = dem.index_of(dx, dy)
-    rows, cols = dem.heights_m.shape
-    pad = 500.0 / abs(dem.transform.a)
-    a0 = int(np.clip(np.floor(dr.min() - pad), 0, rows - 1))
-    a1 = int(np.clip(np.ceil(dr.max() + pad) + 1, 1, rows))
-    b0 = int(np.clip(np.floor(dc.min() - pad), 0, cols - 1))
-    b1 = int(np.clip(np.ceil(dc.max() + pad) + 1, 1, cols))
-    win = dem.heights_m[a0:a1, b0:b1]
-    if not np.isfinite(win).any():
+    res_m = grid.resolution * (111e3 if grid.crs.is_geographic else 1.0)
+    dem_px_m = abs(dem.transform.a) * (111e3 if dem.crs.is_geographic else 1.0)
+
+    def corners(t, b, left, right):
+        r = np.array([tile.row0 - t, tile.row0 - t, tile.row0 + tile.rows + b,
+                      tile.row0 + tile.rows + b], float)
+        c = np.array([tile.col0 - left, tile.col0 + tile.cols + right, tile.col0 - left,
+                      tile.col0 + tile.cols + right], float)
+        x, y = pixel_centres(grid.transform, r, c)
+        return transform_xy(x, y, grid.crs, "EPSG:4326")
+
+    def relief(margins):
+        lon, lat = corners(*margins)
+        dc, dr = dem.index_of(*transform_xy(lon, lat, "EPSG:4326", dem.crs))
+        rows, cols = dem.heights_m.shape
+        win = dem.heights_m[int(np.clip(np.floor(dr.min()) - 1, 0, rows - 1)):
+                            int(np.clip(np.ceil(dr.max()) + 2, 1, rows)),
+                            int(np.clip(np.floor(dc.min()) - 1, 0, cols - 1)):
+                            int(np.clip(np.ceil(dc.max()) + 2, 1, cols))]
+        if not np.isfinite(win).any():
+            return None
+        return float(np.nanmin(win)), float(np.nanmax(win))
+
+    def margins_of(reach, along, across):
+        a = reach if abs(along) > 0.05 else 2      # north-south component of the direction
+        b = reach if abs(across) > 0.05 else 2     # east-west component
+        return a, a, b, b
+
+    big = (cap, cap, cap, cap)
+    hr = relief(big)
+    if hr is None:
         return 2, 2, 2, 2
-    hmin, hmax = float(np.nanmin(win)), float(np.nanmax(win))
-    p = geodetic_to_ecef(np.radians(lat), np.radians(lon), np.full(4, 0.5 * (hmin + hmax)))
+    lon, lat = np.concatenate([corners(0, 0, 0, 0), corners(*big)], axis=1)
+    p = geodetic_to_ecef(np.radians(lat), np.radians(lon), np.full(lat.size, 0.5 * sum(hr)))
     t = model.azimuth_time(p)[0]
     ok = np.isfinite(t)
     if not ok.any():
         return 2, 2, 2, 2
-    s = model.state(t[ok])[:, 0:3]
+    st = model.state(t[ok])
     g = geodetic(p[ok])
-    enu = np.einsum("nij,nj->ni", enu_basis(g[:, 0], g[:, 1]), s - p[ok])
-    horiz = np.hypot(enu[:, 0], enu[:, 1])
-    # range changes by sin(i) per metre of ground range and by -cos(i) per metre of height:
-    # a point dh higher has the same range d = dh cot(i) farther away (i the incidence
-    # angle), most at the steepest incidence
-    cot = float(np.max(np.maximum(enu[:, 2], 0.0) / np.maximum(horiz, 1e-3)))
-    far = -np.mean(enu[:, 0:2] / horiz[:, None], axis=0)        # away from the sensor
-    res_m = grid.resolution * (111e3 if grid.crs.is_geographic else 1.0)
-    reach = int(min(512, math.ceil((hmax - hmin) * min(cot, 10.0) / res_m) + 2))
-    across = reach if abs(far[0]) > 0.05 else 2          # east-west component
-    along = reach if abs(far[1]) > 0.05 else 2           # north-south component
-    return along, along, across, across
+    basis = enu_basis(g[:, 0], g[:, 1])
+    look = np.einsum("nij,nj->ni", basis, st[:, 0:3] - p[ok])
+    vel = np.einsum("nij,nj->ni", basis, st[:, 3:6])
+    # the horizontal direction perpendicular to the track, away from the sensor
+    across = np.stack([vel[:, 1], -vel[:, 0]], axis=-1)
+    across /= np.linalg.norm(across, axis=-1)[:, None]
+    across *= -np.sign(np.sum(across * look[:, 0:2], axis=-1))[:, None]
+    # the look vector's part perpendicular to the velocity: its horizontal and vertical
+    vhat = vel / np.linalg.norm(vel, axis=-1)[:, None]
+    perp = look - np.sum(look * vhat, axis=-1)[:, None] * vhat
+    horiz = np.hypot(perp[:, 0], perp[:, 1])
+    cot = min(float(np.max(np.maximum(perp[:, 2], 0.0) / np.maximum(horiz, 1e-3))), 10.0)
+    far = across.mean(0)
+    reach = cap
+    while True:
+        hr = relief(margins_of(reach, far[1], far[0])) or hr
+        new = int(min(cap, math.ceil((hr[1] - hr[0]) * cot / res_m + dem_px_m / res_m) + 2))
+        if new >= reach:
+            return margins_of(reach, far[1], far[0])
+        reach = new

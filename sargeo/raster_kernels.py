@@ -55,6 +55,34 @@ def bilinear_nodes(node_r, node_c, vals, rows, cols):
     return out
 
 
+@_sized(lambda node_r, node_c, vals, dem, offset, rows, cols: rows * cols)
+def surface_points(node_r, node_c, vals, dem, offset, rows, cols):
+    """ECEF (rows, cols, 3) of the DEM surface at every pixel of a rows x cols block:
+    ``vals`` (8, nr, nc) holds at the nodes (as :func:`bilinear_nodes`) the ellipsoid point
+    (3), its normal (3) and the DEM's pixel-centre (column, row) index; per pixel the
+    bilinear of these, plus the DEM height (bilinear, plus ``offset``) along the normal."""
+    nr = node_r.size
+    out = np.empty((rows, cols, 3))
+    cj, cw = node_cells(node_c, cols)
+    for i in nb.prange(rows):
+        q = 0
+        while q < nr - 2 and node_r[q + 1] <= i:
+            q += 1
+        rw = (i - node_r[q]) / (node_r[q + 1] - node_r[q])
+        v = np.empty(8)
+        for k in range(cols):
+            j = cj[k]
+            w = cw[k]
+            for L in range(8):
+                a = vals[L, q, j] * (1.0 - w) + vals[L, q, j + 1] * w
+                b = vals[L, q + 1, j] * (1.0 - w) + vals[L, q + 1, j + 1] * w
+                v[L] = a * (1.0 - rw) + b * rw
+            h = bilinear_at(dem, v[6], v[7]) + offset
+            for L in range(3):
+                out[i, k, L] = v[L] + h * v[3 + L]
+    return out
+
+
 @nb.njit(cache=True, nogil=True)
 def bilinear_at(img, x, y):
     """Bilinear value of ``img`` at pixel-centre based (column x, row y); NaN outside the
