@@ -425,7 +425,7 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
     based); returns (n_bands, rows, cols), NaN where line is NaN.
 
     With ``power`` (a function of source rows and columns, pixel-centre based, giving the
-    (rows, cols) calibration factor F) the source pixels become F |DN|^2 before anything
+    calibration factor F, (rows, cols) or broadcastable to it) the source pixels become F |DN|^2 before anything
     else, so that averaging and interpolation happen in linear power; with ``noise`` too (the
     same kind of function giving the thermal noise power N) they become F (|DN|^2 - N),
     negative where the noise exceeds the signal (an unbiased estimate: averages stay right).
@@ -471,8 +471,8 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
         data = _read_window(src, bands, r0, r1, c0, c1, fr, fc)
     else:
         data = _read_window(src, bands, r0, r1, c0, c1, 1, 1)
-        data = (data.real.astype(np.float64) ** 2 + (data.imag.astype(np.float64) ** 2
-                                                    if np.iscomplexobj(data) else 0.0))
+        data = (np.square(data.real, dtype=np.float32)
+                + (np.square(data.imag, dtype=np.float32) if np.iscomplexobj(data) else 0.0))
         if noise is not None:
             data -= noise(np.arange(r0, r1), np.arange(c0, c1))[None]
         data *= power(np.arange(r0, r1), np.arange(c0, c1))[None]
@@ -480,7 +480,7 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
             nb_, h_, w_ = data.shape
             data = data[:, :h_ // fr * fr, :w_ // fc * fc].reshape(
                 nb_, h_ // fr, fr, w_ // fc, fc).mean(axis=(2, 4))
-        data = data.astype(np.float32)
+        data = data.astype(np.float32, copy=False)
         complex_src = False
     sr = (r1 - r0) / data.shape[1]
     sc = (c1 - c0) / data.shape[2]
@@ -792,7 +792,7 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
         if want_area:      # the tile geocoded with the margins its area needs
             from .radiometry import area_geometry
             geometry = area_geometry(model, grid, tile, dem)
-            (line, col), err = geometry.inner(), geometry.error_px
+            (line, col), err = geometry.inner, geometry.error_px
         else:
             line, col, err = geocode_tile_fast(model, grid, tile, dem)
     elif "mask" in options.layers:
@@ -807,9 +807,11 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
     power = None
     if q != "dn":
         base = q if cal is not None and cal.defines(q) else "beta0"
-        if cal is None:
+        if cal is None or cal.kind == "constant":
+            scale = np.full((1, 1), 1.0 if cal is None else cal.beta0_scale, np.float32)
+
             def power(r, c):
-                return np.ones((r.size, c.size))
+                return scale
         else:
             def power(r, c):
                 return cal.factor(base, r, c)

@@ -172,7 +172,7 @@ def _cells(acc, r, xa, xb, d):
     prefix sum along the row carries d to every cell farther right."""
     if xa > xb:
         xa, xb = xb, xa
-    x0i = int(math.floor(xa))
+    x0i = int(xa)                   # xa >= 0
     if xb <= x0i + 1:
         xmf = 0.5 * (xa + xb) - x0i
         acc[r, x0i] += d * (1.0 - xmf)
@@ -181,7 +181,9 @@ def _cells(acc, r, xa, xb, d):
     s = 1.0 / (xb - xa)
     x0f = xa - x0i
     a0 = 0.5 * s * (1.0 - x0f) ** 2
-    x1i = int(math.ceil(xb))
+    x1i = int(xb)
+    if x1i < xb:
+        x1i += 1                    # ceil
     x1f = xb - x1i + 1.0
     am = 0.5 * s * x1f * x1f
     acc[r, x0i] += d * a0
@@ -248,7 +250,7 @@ def _edge(acc, x0, y0, x1, y1, w, nrows, ncols):
     if ylo >= yhi:
         return
     dxdy = (x1 - x0) / (y1 - y0)
-    r = int(math.floor(ylo))
+    r = int(ylo)                    # ylo >= 0
     while r < yhi:
         ya = max(float(r), ylo)
         yb = min(float(r + 1), yhi)
@@ -259,13 +261,15 @@ def _edge(acc, x0, y0, x1, y1, w, nrows, ncols):
 
 
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
-def accumulate_area(line, col, ecef, sensor, up, r0, c0, out, threads):
+def accumulate_area(line, col, ecef, t, track, t0, dt, up, r0, c0, out, threads):
     """Illuminated area (m^2) of the facets of a grid of ground points, projected on the plane
     perpendicular to the look direction, added into radar pixels ``out`` (first row r0,
     first column c0). ``line``/``col`` (R, C) are the points' image positions (NaN: not
-    imaged), ``ecef`` (R, C, 3) the points, ``sensor`` (R, C, 3) the sensor position when each
-    is imaged, ``up`` (3,) a vector on the side facets face. Every cell of four neighbouring
-    points is two triangles; a triangle facing away from the sensor adds nothing.
+    imaged), ``ecef`` (R, C, 3) the points, ``t`` (R, C) the times they are imaged, ``track``
+    (K, 3) sensor positions at times t0 + k dt (linear between them, :func:`track_samples`),
+    ``up`` (3,) a vector on the side facets face. Every cell of four neighbouring points is
+    two triangles, seen from the sensor at the mean of its corners' times; a triangle facing
+    away from the sensor adds nothing.
 
     Each triangle spreads its area over the radar pixels in proportion to its exact overlap
     with each: its area per unit of its signed radar area (a flipped triangle, in layover,
@@ -284,7 +288,7 @@ def accumulate_area(line, col, ecef, sensor, up, r0, c0, out, threads):
     accs = np.zeros((nchunk, rows, cols + 2))
     dens = np.zeros((2, R - 1, C - 1))
     for k in nb.prange(nchunk):
-        facet_densities(line, col, ecef, sensor, up, r0, c0, accs[k], dens,
+        facet_densities(line, col, ecef, t, track, t0, dt, up, r0, c0, accs[k], dens,
                         (R - 1) * k // nchunk, (R - 1) * (k + 1) // nchunk)
     for k in nb.prange(nchunk):
         cell_edges(line, col, dens, r0, c0, accs[k], (R - 1) * k // nchunk,
@@ -298,7 +302,7 @@ def accumulate_area(line, col, ecef, sensor, up, r0, c0, out, threads):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def facet_densities(line, col, ecef, sensor, up, r0, c0, acc, dens, row_a, row_b):
+def facet_densities(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, dens, row_a, row_b):
     """The first pass of :func:`accumulate_area` over cell rows ``row_a`` to ``row_b`` - 1:
     each lit triangle's area per unit of its signed radar area into ``dens[t, i, j]`` (t 0:
     corners (0, 0), (0, 1), (1, 1) of cell (i, j); t 1: (0, 0), (1, 1), (1, 0)), 0 for
@@ -306,63 +310,62 @@ def facet_densities(line, col, ecef, sensor, up, r0, c0, acc, dens, row_a, row_b
     away, not imaged, a corner without a position, wholly outside). A triangle inside one
     pixel, or degenerate (a fold line), goes whole into that pixel (a delta in ``acc``) and
     gets 0 too."""
-    R, C = line.shape
-    rows = acc.shape[0]
-    cols = acc.shape[1] - 2
-    ll = np.empty(3)
-    cc = np.empty(3)
-    tri = ((0, 0, 0, 1, 1, 1), (0, 0, 1, 1, 1, 0))
+    C = line.shape[1]
     for i in range(row_a, row_b):
         for j in range(C - 1):
-            for t in range(2):
-                a = tri[t]
-                ia, ja, ib, jb, ic, jc = i + a[0], j + a[1], i + a[2], j + a[3], i + a[4], j + a[5]
-                ll[0] = line[ia, ja]
-                ll[1] = line[ib, jb]
-                ll[2] = line[ic, jc]
-                cc[0] = col[ia, ja]
-                cc[1] = col[ib, jb]
-                cc[2] = col[ic, jc]
-                if not (ll[0] == ll[0] and ll[1] == ll[1] and ll[2] == ll[2]
-                        and cc[0] == cc[0] and cc[1] == cc[1] and cc[2] == cc[2]):
-                    continue
-                i0 = int(math.floor(min(ll[0], ll[1], ll[2]) + 0.5))
-                i1 = int(math.floor(max(ll[0], ll[1], ll[2]) + 0.5))
-                k0 = int(math.floor(min(cc[0], cc[1], cc[2]) + 0.5))
-                k1 = int(math.floor(max(cc[0], cc[1], cc[2]) + 0.5))
-                if i1 < r0 or i0 >= r0 + rows or k1 < c0 or k0 >= c0 + cols:
-                    continue      # wholly outside ``acc`` (a facet of the layover margin)
-                # area vector of the facet, turned to the side of ``up``
-                ux = ecef[ib, jb, 0] - ecef[ia, ja, 0]
-                uy = ecef[ib, jb, 1] - ecef[ia, ja, 1]
-                uz = ecef[ib, jb, 2] - ecef[ia, ja, 2]
-                vx = ecef[ic, jc, 0] - ecef[ia, ja, 0]
-                vy = ecef[ic, jc, 1] - ecef[ia, ja, 1]
-                vz = ecef[ic, jc, 2] - ecef[ia, ja, 2]
-                nx = 0.5 * (uy * vz - uz * vy)
-                ny = 0.5 * (uz * vx - ux * vz)
-                nz = 0.5 * (ux * vy - uy * vx)
-                if nx * up[0] + ny * up[1] + nz * up[2] < 0:
-                    nx, ny, nz = -nx, -ny, -nz
-                # look direction from the facet's centre to the sensor
-                lx = ly = lz = 0.0
-                for (pi, pj) in ((ia, ja), (ib, jb), (ic, jc)):
-                    lx += sensor[pi, pj, 0] - ecef[pi, pj, 0]
-                    ly += sensor[pi, pj, 1] - ecef[pi, pj, 1]
-                    lz += sensor[pi, pj, 2] - ecef[pi, pj, 2]
-                norm = math.sqrt(lx * lx + ly * ly + lz * lz)
-                proj = (nx * lx + ny * ly + nz * lz) / norm
-                if not proj > 0.0:        # facing away, or a corner without a height (NaN)
-                    continue
-                area2 = (cc[1] - cc[0]) * (ll[2] - ll[0]) - (cc[2] - cc[0]) * (ll[1] - ll[0])
-                if i0 == i1 and k0 == k1 or abs(area2) < 2e-12:
-                    p = int(math.floor((ll[0] + ll[1] + ll[2]) / 3 + 0.5)) - r0
-                    q = int(math.floor((cc[0] + cc[1] + cc[2]) / 3 + 0.5)) - c0
-                    if 0 <= p < rows and 0 <= q < cols:
-                        acc[p, q] += proj        # the prefix sum along the row: a delta
-                        acc[p, q + 1] -= proj
-                    continue
-                dens[t, i, j] = -2.0 * proj / area2
+            dens[0, i, j] = _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc,
+                                     i, j, i, j + 1, i + 1, j + 1)
+            dens[1, i, j] = _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc,
+                                     i, j, i + 1, j + 1, i + 1, j)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, ia, ja, ib, jb, ic, jc):
+    """The density of the triangle of points a, b, c for :func:`facet_densities`."""
+    rows = acc.shape[0]
+    cols = acc.shape[1] - 2
+    la, lb, lc = line[ia, ja], line[ib, jb], line[ic, jc]
+    ca, cb, cc = col[ia, ja], col[ib, jb], col[ic, jc]
+    if not (la == la and lb == lb and lc == lc and ca == ca and cb == cb and cc == cc):
+        return 0.0
+    i0 = int(math.floor(min(la, lb, lc) + 0.5))
+    i1 = int(math.floor(max(la, lb, lc) + 0.5))
+    k0 = int(math.floor(min(ca, cb, cc) + 0.5))
+    k1 = int(math.floor(max(ca, cb, cc) + 0.5))
+    if i1 < r0 or i0 >= r0 + rows or k1 < c0 or k0 >= c0 + cols:
+        return 0.0      # wholly outside ``acc`` (a facet of the layover margin)
+    # area vector of the facet, turned to the side of ``up``
+    ax, ay, az = ecef[ia, ja, 0], ecef[ia, ja, 1], ecef[ia, ja, 2]
+    bx, by, bz = ecef[ib, jb, 0], ecef[ib, jb, 1], ecef[ib, jb, 2]
+    qx, qy, qz = ecef[ic, jc, 0], ecef[ic, jc, 1], ecef[ic, jc, 2]
+    ux, uy, uz = bx - ax, by - ay, bz - az
+    vx, vy, vz = qx - ax, qy - ay, qz - az
+    nx = 0.5 * (uy * vz - uz * vy)
+    ny = 0.5 * (uz * vx - ux * vz)
+    nz = 0.5 * (ux * vy - uy * vx)
+    if nx * up[0] + ny * up[1] + nz * up[2] < 0:
+        nx, ny, nz = -nx, -ny, -nz
+    # look direction from the facet's centre to the sensor at the mean time
+    u = ((t[ia, ja] + t[ib, jb] + t[ic, jc]) / 3.0 - t0) / dt
+    if not u == u:
+        return 0.0
+    k = min(max(int(math.floor(u)), 0), track.shape[0] - 2)
+    f = min(max(u - k, 0.0), 1.0)
+    lx = 3.0 * (track[k, 0] + f * (track[k + 1, 0] - track[k, 0])) - ax - bx - qx
+    ly = 3.0 * (track[k, 1] + f * (track[k + 1, 1] - track[k, 1])) - ay - by - qy
+    lz = 3.0 * (track[k, 2] + f * (track[k + 1, 2] - track[k, 2])) - az - bz - qz
+    proj = (nx * lx + ny * ly + nz * lz) / math.sqrt(lx * lx + ly * ly + lz * lz)
+    if not proj > 0.0:        # facing away, or a corner without a height (NaN)
+        return 0.0
+    area2 = (cb - ca) * (lc - la) - (cc - ca) * (lb - la)
+    if i0 == i1 and k0 == k1 or abs(area2) < 2e-12:
+        p = int(math.floor((la + lb + lc) / 3 + 0.5)) - r0
+        q = int(math.floor((ca + cb + cc) / 3 + 0.5)) - c0
+        if 0 <= p < rows and 0 <= q < cols:
+            acc[p, q] += proj        # the prefix sum along the row: a delta
+            acc[p, q + 1] -= proj
+        return 0.0
+    return -2.0 * proj / area2
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -419,19 +422,28 @@ def beta_area(model, rows, cols) -> np.ndarray:
     return im.azimuth_pixel_m * dr
 
 
-def sensor_at(model, t) -> np.ndarray:
-    """Sensor positions (..., 3) at times ``t`` (NaN stays NaN), from the trajectory sampled on
-    65 times over the span of ``t`` and interpolated linearly (a straight stretch of orbit or
-    flight within a tile: errors of micrometres)."""
+def track_samples(model, t):
+    """(positions (65, 3), t0, dt): the sensor positions at 65 times t0 + k dt over the span
+    of the finite times ``t`` (between them linear: a straight stretch of orbit or flight
+    within a tile, errors of micrometres); None if no time is finite."""
     t = np.asarray(t, float)
     ok = np.isfinite(t)
     if not ok.any():
-        return np.full(t.shape + (3,), np.nan)
+        return None
     lo, hi = float(t[ok].min()), float(t[ok].max())
     hi = hi if hi > lo else lo + 1e-6
-    st = np.ascontiguousarray(model.state(np.linspace(lo, hi, 65))[:, 0:3])
+    return np.ascontiguousarray(model.state(np.linspace(lo, hi, 65))[:, 0:3]), lo, (hi - lo) / 64
+
+
+def sensor_at(model, t) -> np.ndarray:
+    """Sensor positions (..., 3) at times ``t`` (NaN stays NaN), linear between
+    :func:`track_samples`."""
+    t = np.asarray(t, float)
+    track = track_samples(model, t)
+    if track is None:
+        return np.full(t.shape + (3,), np.nan)
     out = np.empty((t.size, 3))
-    _track_positions(np.ascontiguousarray(t.ravel()), lo, (hi - lo) / 64, st, out)
+    _track_positions(np.ascontiguousarray(t.ravel()), track[1], track[2], track[0], out)
     return out.reshape(t.shape + (3,))
 
 
@@ -482,7 +494,8 @@ class AreaGeometry:
     every facet that can reach a radar pixel of ``window`` = (r0, r1, c0, c1) that the
     tile's own pixels are resampled from, and the image positions ``line``, ``col`` of the
     pixels of ``ext`` (NaN: not imaged); ``error_px`` the largest error the check of their
-    interpolation found. ``window`` is None when the tile is not imaged."""
+    interpolation found; ``inner`` those of the tile's own pixels. ``window`` is None when
+    the tile is not imaged."""
 
     tile: object
     ext: object
@@ -490,12 +503,8 @@ class AreaGeometry:
     col: np.ndarray
     window: Optional[tuple]
     error_px: float
-
-    def inner(self):
-        """(line, column) of the tile's own pixels."""
-        a, b = self.tile.row0 - self.ext.row0, self.tile.col0 - self.ext.col0
-        return (self.line[a:a + self.tile.rows, b:b + self.tile.cols],
-                self.col[a:a + self.tile.rows, b:b + self.tile.cols])
+    #: (line, column) of the tile's own pixels (contiguous copies)
+    inner: tuple
 
 
 def area_geometry(model, grid, tile, dem, inner=None, coarse: int = 4) -> AreaGeometry:
@@ -520,14 +529,14 @@ def area_geometry(model, grid, tile, dem, inner=None, coarse: int = 4) -> AreaGe
         if inner is not None:
             _paste(line, col, tile, ext, inner)
         if math.isfinite(c_err):
-            ext, line, col, _ = _cut(model, tile, ext, line, col, 2.0 * c_err + 0.5)
+            ext, line, col, _, _ = _cut(model, tile, ext, line, col, 2.0 * c_err + 0.5)
         if inner is None:
             line, col, err = geocode_tile_fast(model, grid, ext, dem)
         else:
             line, col = _geocode_around(model, grid, tile, ext, dem, inner)
-    ext, line, col, window = _cut(model, tile, ext, line, col, 0.0)
+    ext, line, col, window, own = _cut(model, tile, ext, line, col, 0.0)
     return AreaGeometry(tile, ext, np.ascontiguousarray(line), np.ascontiguousarray(col),
-                        window, err)
+                        window, err, own)
 
 
 def _paste(line, col, tile, ext, inner):
@@ -551,10 +560,11 @@ def _window(model, line, col):
 def _cut(model, tile, ext, line, col, extra):
     """``ext`` and the positions of its pixels cut to the points within their facets' extent
     (and ``extra`` pixels) of the tile's footprint in the image, or to the tile alone; and
-    the tile's radar window (:func:`_window`)."""
+    the tile's radar window (:func:`_window`) and its own positions (contiguous)."""
     from .ortho import Tile
     a, b = tile.row0 - ext.row0, tile.col0 - ext.col0
-    inner = (line[a:a + tile.rows, b:b + tile.cols], col[a:a + tile.rows, b:b + tile.cols])
+    inner = (np.ascontiguousarray(line[a:a + tile.rows, b:b + tile.cols]),
+             np.ascontiguousarray(col[a:a + tile.rows, b:b + tile.cols]))
     window = _window(model, *inner)
     if window is None:
         box = (a, a, b, b)
@@ -566,7 +576,7 @@ def _cut(model, tile, ext, line, col, extra):
     a0, a1 = min(int(box[0]), a), max(int(box[1]), a + tile.rows)
     b0, b1 = min(int(box[2]), b), max(int(box[3]), b + tile.cols)
     return (Tile(ext.row0 + a0, ext.col0 + b0, a1 - a0, b1 - b0), line[a0:a1, b0:b1],
-            col[a0:a1, b0:b1], window)
+            col[a0:a1, b0:b1], window, inner)
 
 
 def illuminated_ratio(model, grid, dem, geometry: AreaGeometry):
@@ -581,8 +591,9 @@ def illuminated_ratio(model, grid, dem, geometry: AreaGeometry):
     line, col = geometry.line, geometry.col
     ecef, up, _ = ground_points(grid, geometry.ext, dem, normals=False)
     t, _, _ = model.image_times(line, col)
-    accumulate_area(line, col, ecef, sensor_at(model, t), up, r0, c0, acc,
-                    nb.get_num_threads())
+    track = track_samples(model, t)
+    if track is not None:
+        accumulate_area(line, col, ecef, t, *track, up, r0, c0, acc, nb.get_num_threads())
     return acc / beta_area(model, np.arange(r0, r1), np.arange(c0, c1))
 
 

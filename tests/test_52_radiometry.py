@@ -265,9 +265,11 @@ def test_the_area_splat_is_the_overlap_of_each_triangle_with_each_pixel(rng):
         line = r0 + start[0] + step[0] * gi + 0.3 * gj + rng.normal(0, jitter, gi.shape)
         col = c0 + start[1] + 0.4 * gi + step[1] * gj + rng.normal(0, jitter, gi.shape)
         ecef = np.stack([gj, gi, np.zeros_like(gi)], -1) + np.array([0, 0, 6.4e6])
-        sensor = ecef + np.array([0.0, 0.0, 1e9])     # overhead: each facet adds its area
+        # a sensor far overhead: each facet adds its area
+        track = np.array([[0.0, 0.0, 1e12]] * 2)
         out = np.zeros((rows, cols))
-        accumulate_area(line, col, ecef, sensor, np.array([0, 0, 1.0]), r0, c0, out, 2)
+        accumulate_area(line, col, ecef, np.zeros(gi.shape), track, 0.0, 1.0,
+                        np.array([0, 0, 1.0]), r0, c0, out, 2)
         ref = np.zeros((rows, cols))
         for i in range(R - 1):
             for j in range(C - 1):
@@ -331,12 +333,15 @@ def test_a_facet_without_a_height_adds_nothing_and_spoils_nothing():
                              indexing="ij")
     line, col = 2.0 + 0.8 * rows, 3.0 + 0.9 * cols
     ecef = np.stack([cols, rows, np.zeros_like(rows)], -1) + 6.4e6 * np.array([0, 0, 1.0])
-    sensor = ecef + np.array([0.0, -3000.0, 3000.0])
+    # a sensor far away at 45 deg elevation, to the south
+    track = np.array([[6.0, -1e12, 6.4e6 + 1e12]] * 2)
+    t = np.zeros(line.shape)
     full = np.zeros((16, 18))
-    accumulate_area(line, col, ecef, sensor, np.array([0, 0, 1.0]), 0, 0, full, 1)
+    accumulate_area(line, col, ecef, t, track, 0.0, 1.0, np.array([0, 0, 1.0]), 0, 0, full, 1)
     ecef[5, 6] = np.nan
     holed = np.zeros((16, 18))
-    accumulate_area(line, col, ecef, sensor, np.array([0, 0, 1.0]), 0, 0, holed, 1)
+    accumulate_area(line, col, ecef, t, track, 0.0, 1.0, np.array([0, 0, 1.0]), 0, 0, holed,
+                    1)
     assert np.isfinite(holed).all()
     # the six facets around the point are gone, nothing else changed
     lost = full.sum() - holed.sum()
