@@ -286,13 +286,9 @@ def accumulate_area(line, col, ecef, t, track, t0, dt, up, r0, c0, out, threads)
         return
     nchunk = min(threads, max(1, (R - 1) // 16))
     accs = np.zeros((nchunk, rows, cols + 2))
-    dens = np.zeros((2, R - 1, C - 1))
     for k in nb.prange(nchunk):
-        facet_densities(line, col, ecef, t, track, t0, dt, up, r0, c0, accs[k], dens,
-                        (R - 1) * k // nchunk, (R - 1) * (k + 1) // nchunk)
-    for k in nb.prange(nchunk):
-        cell_edges(line, col, dens, r0, c0, accs[k], (R - 1) * k // nchunk,
-                   (R - 1) * (k + 1) // nchunk)
+        _band(line, col, ecef, t, track, t0, dt, up, r0, c0, accs[k],
+              (R - 1) * k // nchunk, (R - 1) * (k + 1) // nchunk)
     for i in nb.prange(rows):
         run = 0.0
         for j in range(cols):
@@ -302,25 +298,42 @@ def accumulate_area(line, col, ecef, t, track, t0, dt, up, r0, c0, out, threads)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def facet_densities(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, dens, row_a, row_b):
-    """The first pass of :func:`accumulate_area` over cell rows ``row_a`` to ``row_b`` - 1:
-    each lit triangle's area per unit of its signed radar area into ``dens[t, i, j]`` (t 0:
-    corners (0, 0), (0, 1), (1, 1) of cell (i, j); t 1: (0, 0), (1, 1), (1, 0)), 0 for
-    triangles that add nothing to the pixels of the accumulation buffer ``acc`` (facing
-    away, not imaged, a corner without a position, wholly outside). A triangle inside one
-    pixel, or degenerate (a fold line), goes whole into that pixel (a delta in ``acc``) and
-    gets 0 too."""
+def _band(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, row_a, row_b):
+    """Cell rows ``row_a`` to ``row_b`` - 1 of :func:`accumulate_area` into the accumulation
+    buffer ``acc``, row by row: the densities of the row's triangles
+    (:func:`facet_densities`), then the edges the row's cells own (:func:`cell_edges`). The
+    row above the band is computed again (its degenerate triangles are the band above's)."""
     C = line.shape[1]
+    above = np.zeros((2, C - 1))
+    here = np.empty((2, C - 1))
+    if row_a > 0:
+        facet_densities(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, above,
+                        row_a - 1, False)
     for i in range(row_a, row_b):
-        for j in range(C - 1):
-            dens[0, i, j] = _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc,
-                                     i, j, i, j + 1, i + 1, j + 1)
-            dens[1, i, j] = _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc,
-                                     i, j, i + 1, j + 1, i + 1, j)
+        facet_densities(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, here, i, True)
+        cell_edges(line, col, here, above, r0, c0, acc, i)
+        above, here = here, above
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def facet_densities(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, dens, i, deltas):
+    """The triangles of cell row i for :func:`accumulate_area`: each lit triangle's area per
+    unit of its signed radar area into ``dens[t, j]`` (t 0: corners (0, 0), (0, 1), (1, 1)
+    of cell (i, j); t 1: (0, 0), (1, 1), (1, 0)), 0 for triangles that add nothing to the
+    pixels of the accumulation buffer ``acc`` (facing away, not imaged, a corner without a
+    position, wholly outside). A triangle inside one pixel, or degenerate (a fold line),
+    goes whole into that pixel (a delta in ``acc``, if ``deltas``) and gets 0 too."""
+    C = line.shape[1]
+    for j in range(C - 1):
+        dens[0, j] = _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, deltas,
+                              i, j, i, j + 1, i + 1, j + 1)
+        dens[1, j] = _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, deltas,
+                              i, j, i + 1, j + 1, i + 1, j)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, ia, ja, ib, jb, ic, jc):
+def _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, deltas, ia, ja, ib, jb,
+             ic, jc):
     """The density of the triangle of points a, b, c for :func:`facet_densities`."""
     rows = acc.shape[0]
     cols = acc.shape[1] - 2
@@ -361,7 +374,7 @@ def _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, ia, ja, ib, jb,
     if i0 == i1 and k0 == k1 or abs(area2) < 2e-12:
         p = int(math.floor((la + lb + lc) / 3 + 0.5)) - r0
         q = int(math.floor((ca + cb + cc) / 3 + 0.5)) - c0
-        if 0 <= p < rows and 0 <= q < cols:
+        if deltas and 0 <= p < rows and 0 <= q < cols:
             acc[p, q] += proj        # the prefix sum along the row: a delta
             acc[p, q + 1] -= proj
         return 0.0
@@ -369,39 +382,38 @@ def _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, ia, ja, ib, jb,
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def cell_edges(line, col, dens, r0, c0, acc, row_a, row_b):
-    """The second pass of :func:`accumulate_area` over cell rows ``row_a`` to ``row_b`` - 1:
-    the three edges each cell owns (top (0, 0) -> (0, 1), left (1, 0) -> (0, 0), diagonal
-    (0, 0) -> (1, 1)), each weighted by the density of the triangle on its one side minus
-    that of the triangle on its other side, and the grid's last row and column of edges,
-    into the accumulation buffer ``acc``."""
+def cell_edges(line, col, here, above, r0, c0, acc, i):
+    """The edges of cell row i for :func:`accumulate_area`: the three each cell owns (top
+    (0, 0) -> (0, 1), left (1, 0) -> (0, 0), diagonal (0, 0) -> (1, 1)), each weighted by
+    the density of the triangle on its one side minus that of the triangle on its other
+    side (``here``: the row's densities, ``above``: the row above's, zero for the first),
+    and the grid's last row and column of edges, into the accumulation buffer ``acc``."""
     R, C = line.shape
     rows = acc.shape[0]
     cols = acc.shape[1] - 2
-    for i in range(row_a, row_b):
-        for j in range(C - 1):
-            wa = dens[0, i, j]
-            wb = dens[1, i, j]
-            w_top = wa - (dens[1, i - 1, j] if i > 0 else 0.0)
-            w_left = wb - (dens[0, i, j - 1] if j > 0 else 0.0)
-            w_diag = wb - wa
-            if w_top != 0.0:
-                _edge(acc, col[i, j] - c0 + 0.5, line[i, j] - r0 + 0.5,
-                      col[i, j + 1] - c0 + 0.5, line[i, j + 1] - r0 + 0.5, w_top, rows, cols)
-            if w_left != 0.0:
-                _edge(acc, col[i + 1, j] - c0 + 0.5, line[i + 1, j] - r0 + 0.5,
-                      col[i, j] - c0 + 0.5, line[i, j] - r0 + 0.5, w_left, rows, cols)
-            if w_diag != 0.0:
-                _edge(acc, col[i, j] - c0 + 0.5, line[i, j] - r0 + 0.5,
-                      col[i + 1, j + 1] - c0 + 0.5, line[i + 1, j + 1] - r0 + 0.5, w_diag,
-                      rows, cols)
-            if i == R - 2 and wb != 0.0:        # bottom edge (1, 1) -> (1, 0)
-                _edge(acc, col[i + 1, j + 1] - c0 + 0.5, line[i + 1, j + 1] - r0 + 0.5,
-                      col[i + 1, j] - c0 + 0.5, line[i + 1, j] - r0 + 0.5, wb, rows, cols)
-            if j == C - 2 and wa != 0.0:        # right edge (0, 1) -> (1, 1)
-                _edge(acc, col[i, j + 1] - c0 + 0.5, line[i, j + 1] - r0 + 0.5,
-                      col[i + 1, j + 1] - c0 + 0.5, line[i + 1, j + 1] - r0 + 0.5, wa,
-                      rows, cols)
+    for j in range(C - 1):
+        wa = here[0, j]
+        wb = here[1, j]
+        w_top = wa - above[1, j]
+        w_left = wb - (here[0, j - 1] if j > 0 else 0.0)
+        w_diag = wb - wa
+        if w_top != 0.0:
+            _edge(acc, col[i, j] - c0 + 0.5, line[i, j] - r0 + 0.5,
+                  col[i, j + 1] - c0 + 0.5, line[i, j + 1] - r0 + 0.5, w_top, rows, cols)
+        if w_left != 0.0:
+            _edge(acc, col[i + 1, j] - c0 + 0.5, line[i + 1, j] - r0 + 0.5,
+                  col[i, j] - c0 + 0.5, line[i, j] - r0 + 0.5, w_left, rows, cols)
+        if w_diag != 0.0:
+            _edge(acc, col[i, j] - c0 + 0.5, line[i, j] - r0 + 0.5,
+                  col[i + 1, j + 1] - c0 + 0.5, line[i + 1, j + 1] - r0 + 0.5, w_diag,
+                  rows, cols)
+        if i == R - 2 and wb != 0.0:        # bottom edge (1, 1) -> (1, 0)
+            _edge(acc, col[i + 1, j + 1] - c0 + 0.5, line[i + 1, j + 1] - r0 + 0.5,
+                  col[i + 1, j] - c0 + 0.5, line[i + 1, j] - r0 + 0.5, wb, rows, cols)
+        if j == C - 2 and wa != 0.0:        # right edge (0, 1) -> (1, 1)
+            _edge(acc, col[i, j + 1] - c0 + 0.5, line[i, j + 1] - r0 + 0.5,
+                  col[i + 1, j + 1] - c0 + 0.5, line[i + 1, j + 1] - r0 + 0.5, wa,
+                  rows, cols)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -597,13 +609,14 @@ def illuminated_ratio(model, grid, dem, geometry: AreaGeometry):
     return acc / beta_area(model, np.arange(r0, r1), np.arange(c0, c1))
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def _reach_box(line, col, top, left, rows, cols, r0, r1, extra):
     """(row0, row1, col0, col1) of the points of a grid of ground points (their image
     positions ``line``, ``col``) that lie within one facet's extent (twice the largest step
     between neighbouring points, plus 2 and ``extra`` pixels) of the footprint of the
     sub-grid at (``top``, ``left``) of ``rows`` x ``cols`` in image lines ``r0`` to ``r1``
-    - 1, plus one point around; row1 = -1 when none does."""
+    - 1, plus one point around (the sub-grid's own points left out: its caller keeps
+    them); row1 = -1 when none does."""
     R, C = line.shape
     step = 0.0
     for i in range(R):
@@ -639,6 +652,8 @@ def _reach_box(line, col, top, left, rows, cols, r0, r1, extra):
     i0, i1, j0, j1 = R, -1, C, -1
     for i in range(R):
         for j in range(C):
+            if top <= i < top + rows and left <= j < left + cols:
+                continue          # the sub-grid itself: the caller keeps it
             a, b = line[i, j], col[i, j]
             if not (a == a and b == b):
                 continue
