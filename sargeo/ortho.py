@@ -471,8 +471,12 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
         data = _read_window(src, bands, r0, r1, c0, c1, fr, fc)
     else:
         data = _read_window(src, bands, r0, r1, c0, c1, 1, 1)
-        data = (np.square(data.real, dtype=np.float32)
-                + (np.square(data.imag, dtype=np.float32) if np.iscomplexobj(data) else 0.0))
+        if np.iscomplexobj(data):
+            data = np.square(data.real, dtype=np.float32) + np.square(data.imag,
+                                                                      dtype=np.float32)
+        else:
+            data = np.square(data, dtype=np.float32, out=data if data.dtype == np.float32
+                             else None)
         if noise is not None:
             data -= noise(np.arange(r0, r1), np.arange(c0, c1))[None]
         data *= power(np.arange(r0, r1), np.arange(c0, c1))[None]

@@ -167,12 +167,10 @@ from . import _kernel_cache  # noqa: E402,F401 - the kernel cache, before any ke
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _cells(acc, r, xa, xb, d):
     """A piece of edge inside row r of the accumulation buffer, x from xa to xb
-    (0 <= x <= ncols, cell i spans [i, i + 1)), of signed height d: the area it leaves to
-    its right in each cell it crosses, and the rest of d in the next cell, so that the
-    prefix sum along the row carries d to every cell farther right."""
-    if xa > xb:
-        xa, xb = xb, xa
-    x0i = int(xa)                   # xa >= 0
+    (0 <= xa <= xb <= ncols, cell i spans [i, i + 1)), of signed height d: the area it
+    leaves to its right in each cell it crosses, and the rest of d in the next cell, so that
+    the prefix sum along the row carries d to every cell farther right."""
+    x0i = int(xa)
     if xb <= x0i + 1:
         xmf = 0.5 * (xa + xb) - x0i
         acc[r, x0i] += d * (1.0 - xmf)
@@ -203,15 +201,15 @@ def _cells(acc, r, xa, xb, d):
 def _piece(acc, r, xs, xe, dy, ncols):
     """A row piece from xs to xe (linear) of signed height dy: split at x = 0 and x = ncols;
     left of 0 it covers every cell (delta at cell 0), right of ncols nothing."""
-    if xs <= 0.0 and xe <= 0.0:
-        acc[r, 0] += dy
-        return
-    if xs >= ncols and xe >= ncols:
-        return
     lo = min(xs, xe)
     hi = max(xs, xe)
     if lo >= 0.0 and hi <= ncols:
-        _cells(acc, r, xs, xe, dy)
+        _cells(acc, r, lo, hi, dy)
+        return
+    if hi <= 0.0:
+        acc[r, 0] += dy
+        return
+    if lo >= ncols:
         return
     # split: fractions of the piece (in its parameter) at x = 0 and x = ncols
     t0 = 0.0
@@ -233,30 +231,34 @@ def _piece(acc, r, xs, xe, dy, ncols):
         else:
             t1 = min(t1, tn)
     if t1 > t0:
-        _cells(acc, r, xs + t0 * dx, xs + t1 * dx, dy * (t1 - t0))
+        xa = xs + t0 * dx
+        xb = xs + t1 * dx
+        _cells(acc, r, min(xa, xb), max(xa, xb), dy * (t1 - t0))
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _edge(acc, x0, y0, x1, y1, w, nrows, ncols):
-    """The directed edge (x0, y0) -> (x1, y1) times w into the accumulation buffer."""
+    """The directed edge (x0, y0) -> (x1, y1) times w into the accumulation buffer, row
+    piece by row piece."""
     if y0 == y1:
         return
-    sign = 1.0
     if y0 > y1:
         x0, y0, x1, y1 = x1, y1, x0, y0
-        sign = -1.0
+        w = -w
     ylo = max(y0, 0.0)
     yhi = min(y1, float(nrows))
     if ylo >= yhi:
         return
     dxdy = (x1 - x0) / (y1 - y0)
     r = int(ylo)                    # ylo >= 0
+    ya = ylo
+    xa = x0 + (ya - y0) * dxdy
     while r < yhi:
-        ya = max(float(r), ylo)
-        yb = min(float(r + 1), yhi)
-        if yb > ya:
-            _piece(acc, r, x0 + (ya - y0) * dxdy, x0 + (yb - y0) * dxdy,
-                   sign * w * (yb - ya), ncols)
+        yb = min(r + 1.0, yhi)
+        xb = x0 + (yb - y0) * dxdy
+        _piece(acc, r, xa, xb, w * (yb - ya), ncols)
+        ya = yb
+        xa = xb
         r += 1
 
 
@@ -341,11 +343,10 @@ def _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, deltas, ia, ja,
     ca, cb, cc = col[ia, ja], col[ib, jb], col[ic, jc]
     if not (la == la and lb == lb and lc == lc and ca == ca and cb == cb and cc == cc):
         return 0.0
-    i0 = int(math.floor(min(la, lb, lc) + 0.5))
-    i1 = int(math.floor(max(la, lb, lc) + 0.5))
-    k0 = int(math.floor(min(ca, cb, cc) + 0.5))
-    k1 = int(math.floor(max(ca, cb, cc) + 0.5))
-    if i1 < r0 or i0 >= r0 + rows or k1 < c0 or k0 >= c0 + cols:
+    lmin, lmax = min(la, lb, lc), max(la, lb, lc)
+    cmin, cmax = min(ca, cb, cc), max(ca, cb, cc)
+    if (lmax < r0 - 0.5 or lmin >= r0 + rows - 0.5 or cmax < c0 - 0.5
+            or cmin >= c0 + cols - 0.5):
         return 0.0      # wholly outside ``acc`` (a facet of the layover margin)
     # area vector of the facet, turned to the side of ``up``
     ax, ay, az = ecef[ia, ja, 0], ecef[ia, ja, 1], ecef[ia, ja, 2]
@@ -371,7 +372,9 @@ def _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, deltas, ia, ja,
     if not proj > 0.0:        # facing away, or a corner without a height (NaN)
         return 0.0
     area2 = (cb - ca) * (lc - la) - (cc - ca) * (lb - la)
-    if i0 == i1 and k0 == k1 or abs(area2) < 2e-12:
+    if abs(area2) < 2e-12 or (lmax - lmin < 1.0 and cmax - cmin < 1.0
+                              and math.floor(lmin + 0.5) == math.floor(lmax + 0.5)
+                              and math.floor(cmin + 0.5) == math.floor(cmax + 0.5)):
         p = int(math.floor((la + lb + lc) / 3 + 0.5)) - r0
         q = int(math.floor((ca + cb + cc) / 3 + 0.5)) - c0
         if deltas and 0 <= p < rows and 0 <= q < cols:
@@ -609,7 +612,7 @@ def illuminated_ratio(model, grid, dem, geometry: AreaGeometry):
     return acc / beta_area(model, np.arange(r0, r1), np.arange(c0, c1))
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def _reach_box(line, col, top, left, rows, cols, r0, r1, extra):
     """(row0, row1, col0, col1) of the points of a grid of ground points (their image
     positions ``line``, ``col``) that lie within one facet's extent (twice the largest step
@@ -618,19 +621,21 @@ def _reach_box(line, col, top, left, rows, cols, r0, r1, extra):
     - 1, plus one point around (the sub-grid's own points left out: its caller keeps
     them); row1 = -1 when none does."""
     R, C = line.shape
-    step = 0.0
-    for i in range(R):
+    steps = np.zeros(R)
+    for i in nb.prange(R):
+        s = 0.0
         for j in range(C):
             a, b = line[i, j], col[i, j]
             if i + 1 < R:
                 d = max(abs(line[i + 1, j] - a), abs(col[i + 1, j] - b))
-                if d > step:          # NaN compares false: skipped
-                    step = d
+                if d > s:          # NaN compares false: skipped
+                    s = d
             if j + 1 < C:
                 d = max(abs(line[i, j + 1] - a), abs(col[i, j + 1] - b))
-                if d > step:
-                    step = d
-    pad = 2.0 * step + 2.0 + extra
+                if d > s:
+                    s = d
+        steps[i] = s
+    pad = 2.0 * steps.max() + 2.0 + extra
     p = int(math.ceil(pad))
     n = r1 - r0 + 2 * p
     lo = np.full(n, np.inf)
@@ -649,8 +654,9 @@ def _reach_box(line, col, top, left, rows, cols, r0, r1, extra):
         for q in range(max(k - p, 0), min(k + p + 1, n)):
             lo2[k] = min(lo2[k], lo[q])
             hi2[k] = max(hi2[k], hi[q])
-    i0, i1, j0, j1 = R, -1, C, -1
-    for i in range(R):
+    first = np.full(R, C)
+    last = np.full(R, -1)
+    for i in nb.prange(R):
         for j in range(C):
             if top <= i < top + rows and left <= j < left + cols:
                 continue          # the sub-grid itself: the caller keeps it
@@ -660,11 +666,16 @@ def _reach_box(line, col, top, left, rows, cols, r0, r1, extra):
             k = int(math.floor(a + 0.5)) - r0 + p
             if k < 0 or k >= n or not (lo2[k] - pad <= b <= hi2[k] + pad):
                 continue
-            i0 = min(i0, i)
-            i1 = max(i1, i)
-            j0 = min(j0, j)
-            j1 = max(j1, j)
+            first[i] = min(first[i], j)
+            last[i] = max(last[i], j)
     out = np.full(4, -1, np.int64)
+    i0, i1, j0, j1 = R, -1, C, -1
+    for i in range(R):
+        if last[i] >= 0:
+            i0 = min(i0, i)
+            i1 = i
+            j0 = min(j0, first[i])
+            j1 = max(j1, last[i])
     if i1 < 0:
         return out
     out[0] = max(i0 - 1, 0)
