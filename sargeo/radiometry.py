@@ -324,51 +324,62 @@ def facet_densities(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, dens, i,
     of cell (i, j); t 1: (0, 0), (1, 1), (1, 0)), 0 for triangles that add nothing to the
     pixels of the accumulation buffer ``acc`` (facing away, not imaged, a corner without a
     position, wholly outside). A triangle inside one pixel, or degenerate (a fold line),
-    goes whole into that pixel (a delta in ``acc``, if ``deltas``) and gets 0 too."""
+    goes whole into that pixel (a delta in ``acc``, if ``deltas``) and gets 0 too. Both
+    triangles of a cell are seen from the sensor at the mean time of their shared diagonal,
+    from its midpoint."""
     C = line.shape[1]
     for j in range(C - 1):
-        dens[0, j] = _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, deltas,
-                              i, j, i, j + 1, i + 1, j + 1)
-        dens[1, j] = _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, deltas,
-                              i, j, i + 1, j + 1, i + 1, j)
+        dens[0, j] = 0.0
+        dens[1, j] = 0.0
+        la, ca = line[i, j], col[i, j]
+        lc, cc = line[i + 1, j + 1], col[i + 1, j + 1]
+        if not (la == la and ca == ca and lc == lc and cc == cc):
+            continue
+        # the look direction: from the diagonal's midpoint to the sensor
+        u = (0.5 * (t[i, j] + t[i + 1, j + 1]) - t0) / dt
+        if not u == u:
+            continue
+        k = min(max(int(math.floor(u)), 0), track.shape[0] - 2)
+        f = min(max(u - k, 0.0), 1.0)
+        ax, ay, az = ecef[i, j, 0], ecef[i, j, 1], ecef[i, j, 2]
+        qx, qy, qz = ecef[i + 1, j + 1, 0], ecef[i + 1, j + 1, 1], ecef[i + 1, j + 1, 2]
+        lx = track[k, 0] + f * (track[k + 1, 0] - track[k, 0]) - 0.5 * (ax + qx)
+        ly = track[k, 1] + f * (track[k + 1, 1] - track[k, 1]) - 0.5 * (ay + qy)
+        lz = track[k, 2] + f * (track[k + 1, 2] - track[k, 2]) - 0.5 * (az + qz)
+        s = 1.0 / math.sqrt(lx * lx + ly * ly + lz * lz)
+        lx, ly, lz = lx * s, ly * s, lz * s
+        dens[0, j] = _density(line, col, ecef, up, r0, c0, acc, deltas, la, ca, lc, cc,
+                              ax, ay, az, qx, qy, qz, lx, ly, lz, i, j + 1)
+        dens[1, j] = -_density(line, col, ecef, up, r0, c0, acc, deltas, la, ca, lc, cc,
+                               ax, ay, az, qx, qy, qz, lx, ly, lz, i + 1, j)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _density(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, deltas, ia, ja, ib, jb,
-             ic, jc):
-    """The density of the triangle of points a, b, c for :func:`facet_densities`."""
+def _density(line, col, ecef, up, r0, c0, acc, deltas, la, ca, lc, cc, ax, ay, az, qx, qy,
+             qz, lx, ly, lz, ib, jb):
+    """For :func:`facet_densities`: the density of the triangle of the diagonal a -> c of a
+    cell and its corner b = (ib, jb) (to the diagonal's right for the cell's first triangle,
+    its left for the second: the second's density comes out negated), seen along the unit
+    look vector l."""
     rows = acc.shape[0]
     cols = acc.shape[1] - 2
-    la, lb, lc = line[ia, ja], line[ib, jb], line[ic, jc]
-    ca, cb, cc = col[ia, ja], col[ib, jb], col[ic, jc]
-    if not (la == la and lb == lb and lc == lc and ca == ca and cb == cb and cc == cc):
+    lb, cb = line[ib, jb], col[ib, jb]
+    if not (lb == lb and cb == cb):
         return 0.0
     lmin, lmax = min(la, lb, lc), max(la, lb, lc)
     cmin, cmax = min(ca, cb, cc), max(ca, cb, cc)
     if (lmax < r0 - 0.5 or lmin >= r0 + rows - 0.5 or cmax < c0 - 0.5
             or cmin >= c0 + cols - 0.5):
         return 0.0      # wholly outside ``acc`` (a facet of the layover margin)
-    # area vector of the facet, turned to the side of ``up``
-    ax, ay, az = ecef[ia, ja, 0], ecef[ia, ja, 1], ecef[ia, ja, 2]
-    bx, by, bz = ecef[ib, jb, 0], ecef[ib, jb, 1], ecef[ib, jb, 2]
-    qx, qy, qz = ecef[ic, jc, 0], ecef[ic, jc, 1], ecef[ic, jc, 2]
-    ux, uy, uz = bx - ax, by - ay, bz - az
+    # area vector of the facet a, b, c, turned to the side of ``up``
+    ux, uy, uz = ecef[ib, jb, 0] - ax, ecef[ib, jb, 1] - ay, ecef[ib, jb, 2] - az
     vx, vy, vz = qx - ax, qy - ay, qz - az
     nx = 0.5 * (uy * vz - uz * vy)
     ny = 0.5 * (uz * vx - ux * vz)
     nz = 0.5 * (ux * vy - uy * vx)
     if nx * up[0] + ny * up[1] + nz * up[2] < 0:
         nx, ny, nz = -nx, -ny, -nz
-    # look direction from the facet's centre to the sensor at the mean time
-    u = ((t[ia, ja] + t[ib, jb] + t[ic, jc]) / 3.0 - t0) / dt
-    if not u == u:
-        return 0.0
-    k = min(max(int(math.floor(u)), 0), track.shape[0] - 2)
-    f = min(max(u - k, 0.0), 1.0)
-    lx = 3.0 * (track[k, 0] + f * (track[k + 1, 0] - track[k, 0])) - ax - bx - qx
-    ly = 3.0 * (track[k, 1] + f * (track[k + 1, 1] - track[k, 1])) - ay - by - qy
-    lz = 3.0 * (track[k, 2] + f * (track[k + 1, 2] - track[k, 2])) - az - bz - qz
-    proj = (nx * lx + ny * ly + nz * lz) / math.sqrt(lx * lx + ly * ly + lz * lz)
+    proj = nx * lx + ny * ly + nz * lz
     if not proj > 0.0:        # facing away, or a corner without a height (NaN)
         return 0.0
     area2 = (cb - ca) * (lc - la) - (cc - ca) * (lb - la)
