@@ -34,7 +34,12 @@ def _transformer(src: str, dst: str) -> pyproj.Transformer:
 
 
 def _crs_key(crs) -> str:
-    return crs.to_wkt() if isinstance(crs, pyproj.CRS) else parse_crs(crs).to_wkt()
+    return crs.to_wkt() if isinstance(crs, pyproj.CRS) else _text_key(str(crs))
+
+
+@lru_cache(maxsize=64)
+def _text_key(text: str) -> str:
+    return parse_crs(text).to_wkt()
 
 
 def to_ecef(x, y, z, crs=GEODETIC) -> np.ndarray:
@@ -100,8 +105,6 @@ def utm_crs(lon_deg: float, lat_deg: float) -> pyproj.CRS:
 
 def transform_xy(x, y, src, dst):
     """2D coordinate transformation between CRSs (always x/east/longitude first)."""
-    src = src if isinstance(src, pyproj.CRS) else parse_crs(src)
-    dst = dst if isinstance(dst, pyproj.CRS) else parse_crs(dst)
     xx, yy = _transformer(_crs_key(src), _crs_key(dst)).transform(np.asarray(x, float),
                                                                   np.asarray(y, float))
     return np.asarray(xx), np.asarray(yy)

@@ -698,7 +698,18 @@ def _reach_box(line, col, top, left, rows, cols, r0, r1, extra):
 
 def layover_margins_px(model, dem, grid, tile, cap: int = 512):
     """(top, bottom, left, right) output pixels around a tile whose facets can lay over into
-    its radar pixels. The points that share a point's range and Doppler lie on a circle
+    its radar pixels: bounded by the relief (:func:`_relief_margins`), then cut to the DEM
+    cells that can share a range and azimuth with the tile's (:func:`_dem_reach`), plus 3
+    pixels."""
+    loose = _relief_margins(model, dem, grid, tile, cap)
+    if max(loose) <= 3:
+        return loose
+    return _dem_reach(model, dem, grid, tile, loose)
+
+
+def _relief_margins(model, dem, grid, tile, cap):
+    """Layover margins (top, bottom, left, right) from the relief alone. The points that
+    share a point's range and Doppler lie on a circle
     about the velocity, so a facet lays over along the horizontal perpendicular to the
     track: it shares its range with a point ``d = dh cot(i)`` farther or nearer (dh their
     height difference, i the incidence angle in the plane perpendicular to the track), at
@@ -768,3 +779,98 @@ def layover_margins_px(model, dem, grid, tile, cap: int = 512):
         if new >= reach:
             return margins_of(reach, far[1], far[0])
         reach = new
+
+
+def _dem_reach(model, dem, grid, tile, margins):
+    """The layover ``margins`` around a tile cut to the DEM cells that can reach the tile's
+    radar pixels. About a straight track (the tangent to the trajectory at the tile, its
+    bending over the tile added to the pad), a point's image position depends only on its
+    along-track coordinate a and its distance rho from the track, so a point lays over
+    onto another only with the same (a, rho). The cells are blocks of DEM pixels about 4
+    output pixels wide, or parts of a DEM pixel that wide when the DEM is coarser; each
+    spans the (a, rho) of its corners between its lowest and highest height (over a part of
+    a DEM pixel the bilinear surface lies between the heights at its corners). A cell
+    outside the tile reaches when its span meets, in its bins of a, the rho span of the
+    tile's own cells widened by a facet's reach (:func:`_reaching_margins`)."""
+    from . import raster_kernels
+    from .geodesy import geodetic_to_ecef, transform_xy
+    from .io.raster import pixel_centres
+    res_m = grid.resolution * (111e3 if grid.crs.is_geographic else 1.0)
+    unit = 111e3 if dem.crs.is_geographic else 1.0
+    dem_px_m = max(abs(dem.transform.a), abs(dem.transform.e)) * unit
+    top, bottom, left, right = margins
+    r = np.array([tile.row0 - top, tile.row0 - top, tile.row0 + tile.rows + bottom,
+                  tile.row0 + tile.rows + bottom], float)
+    c = np.array([tile.col0 - left, tile.col0 + tile.cols + right, tile.col0 - left,
+                  tile.col0 + tile.cols + right], float)
+    dc, dr = dem.index_of(*transform_xy(*transform_xy(*pixel_centres(grid.transform, r, c),
+                                                      grid.crs, "EPSG:4326"),
+                                        "EPSG:4326", dem.crs))
+    rows, cols = dem.heights_m.shape
+    B = max(1, int(4 * res_m / dem_px_m))          # DEM pixels per block side
+    S = min(8, max(1, int(round(dem_px_m / (4 * res_m)))))   # cells per DEM pixel side
+    a0 = int(np.clip(np.floor(dr.min()) - B, 0, rows - 1))
+    a1 = int(np.clip(np.ceil(dr.max()) + B + 1, 1, rows))
+    b0 = int(np.clip(np.floor(dc.min()) - B, 0, cols - 1))
+    b1 = int(np.clip(np.ceil(dc.max()) + B + 1, 1, cols))
+    h = dem.heights_m[a0:a1, b0:b1]
+    nr, nc = (h.shape[0] - 1) // B, (h.shape[1] - 1) // B
+    if nr < 1 or nc < 1 or not np.isfinite(h).any():
+        return margins
+    h = h[:nr * B + 1, :nc * B + 1]
+    with np.errstate(invalid="ignore"):
+        # blocks: the least and greatest of their (B + 1)^2 nodes
+        clo = np.fmin.reduce([h[d:d + nr * B:B] for d in range(B + 1)])
+        chi = np.fmax.reduce([h[d:d + nr * B:B] for d in range(B + 1)])
+        clo = np.fmin.reduce([clo[:, d:d + nc * B:B] for d in range(B + 1)])
+        chi = np.fmax.reduce([chi[:, d:d + nc * B:B] for d in range(B + 1)])
+    # the blocks' corner nodes: plan position, ellipsoid point and normal
+    ni, nj = np.meshgrid(a0 + np.arange(nr + 1) * B, b0 + np.arange(nc + 1) * B,
+                         indexing="ij")
+    xn, yn = pixel_centres(dem.transform, ni.ravel(), nj.ravel())
+    lon, lat = transform_xy(xn, yn, dem.crs, "EPSG:4326")
+    gx, gy = transform_xy(lon, lat, "EPSG:4326", grid.crs)
+    gc, gr = ~grid.transform * (gx, gy)
+    la, lo_r = np.radians(lat), np.radians(lon)
+    p0 = geodetic_to_ecef(la, lo_r, np.zeros_like(la))
+    nrm = np.stack([np.cos(la) * np.cos(lo_r), np.cos(la) * np.sin(lo_r), np.sin(la)], -1)
+    # the straight track: the tangent at the middle's time, and how far the trajectory
+    # leaves it over the times of the corners
+    hm = float(np.nanmean(clo)) + dem.geoid_offset_m
+    t_mid = model.azimuth_time(geodetic_to_ecef(np.radians([lat.mean()]),
+                                                np.radians([lon.mean()]), np.array([hm])))[0]
+    if not np.isfinite(t_mid).all():
+        return margins
+    st = model.state(t_mid)[0]
+    s0, vhat = st[0:3], st[3:6] / np.linalg.norm(st[3:6])
+    t_ends = model.azimuth_time(p0[[0, -1]] + hm * nrm[[0, -1]])[0]
+    bend = 0.0
+    if np.isfinite(t_ends).all():
+        ts = np.linspace(min(t_ends.min(), t_mid[0]), max(t_ends.max(), t_mid[0]), 9)
+        d = model.state(ts)[:, 0:3] - s0
+        bend = float(np.max(np.linalg.norm(d - np.outer(d @ vhat, vhat), axis=1)))
+    # per node, linear in the height h: a = a0 + h na, and P - S across the track
+    # w0 + h wn; then the output pixel (pixel-centre based)
+    d0 = p0 - s0
+    na = nrm @ vhat
+    a0n = d0 @ vhat
+    w0 = d0 - np.outer(a0n, vhat)
+    wn = nrm - np.outer(na, vhat)
+    q = np.concatenate([a0n[:, None], na[:, None], w0, wn, gr[:, None] - 0.5,
+                        gc[:, None] - 0.5], axis=1).reshape(nr + 1, nc + 1, 10)
+    hn = h[::B, ::B] if S > 1 else np.zeros((1, 1))
+    spans = raster_kernels.cell_spans(np.ascontiguousarray(q), np.ascontiguousarray(hn),
+                                      np.ascontiguousarray(clo), np.ascontiguousarray(chi),
+                                      S, float(dem.geoid_offset_m))
+    side = B * dem_px_m / S
+    im = model.scene.image
+    px = max(res_m, im.azimuth_pixel_m, im.range_pixel_m if im.ground_range is None
+             else im.ground_pixel_m)
+    # a facet's reach, the track's bending, and the curvature of rho across a cell
+    pad = 3.0 * px + bend + 1.0 + side * side / max(float(np.nanmin(spans[:, 2])), 1.0)
+    half_px = 0.5 * side * math.sqrt(2.0) * 1.01 / res_m
+    m = raster_kernels.reaching_margins(spans, float(tile.row0), float(tile.col0),
+                                        float(tile.row0 + tile.rows - 1),
+                                        float(tile.col0 + tile.cols - 1), half_px, pad,
+                                        max(side, px))
+    return tuple(min(int(a) + 3, b) for a, b in zip(m, margins))

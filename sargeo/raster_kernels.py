@@ -165,3 +165,128 @@ def layover_shadow(dem, ox, oy, res, px, py, hp, s_enu, ux, uy, tan_el, hmax, st
                         break
         out[i] = (1.0 if lay else 0.0) + (2.0 if shadow else 0.0)
     return out
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def cell_spans(q, hn, clo, chi, S, offset):
+    """Per cell of a grid for :func:`sargeo.radiometry._dem_reach`: (a min, a max, rho min,
+    rho max, output row, output column of its centre), NaN for a cell without heights. ``q``
+    (NR + 1, NC + 1, 10) holds at the corner nodes of blocks a0, na, w0 (3), wn (3), row,
+    column, a block's heights between ``clo`` and ``chi`` (NR, NC); with S > 1 each block
+    (a DEM pixel) is cut in S x S cells whose heights lie between the bilinear heights at
+    their corners (``hn`` the node heights). a = a0 + h na, rho = |w0 + h wn| at a corner,
+    everything else bilinear between the block's nodes."""
+    NR, NC = clo.shape
+    out = np.full((NR * NC * S * S, 6), np.nan)
+    v = np.empty(10)
+    n = 0
+    for i in range(NR):
+        for j in range(NC):
+            for u in range(S):
+                for w in range(S):
+                    if S > 1:
+                        lo = np.inf
+                        hi = -np.inf
+                        for fu in range(2):
+                            for fw in range(2):
+                                y = (u + fu) / S
+                                x = (w + fw) / S
+                                hh = ((1 - y) * ((1 - x) * hn[i, j] + x * hn[i, j + 1])
+                                      + y * ((1 - x) * hn[i + 1, j] + x * hn[i + 1, j + 1]))
+                                lo = min(lo, hh)
+                                hi = max(hi, hh)
+                    else:
+                        lo = clo[i, j]
+                        hi = chi[i, j]
+                    if not (lo == lo and hi == hi):
+                        n += 1
+                        continue
+                    lo += offset
+                    hi += offset
+                    amin = rmin = np.inf
+                    amax = rmax = -np.inf
+                    for fu in range(3):
+                        for fw in range(3):
+                            if (fu == 1) != (fw == 1):
+                                continue        # the four corners and the centre
+                            y = (u + 0.5 * fu) / S
+                            x = (w + 0.5 * fw) / S
+                            for L in range(10):
+                                v[L] = ((1 - y) * ((1 - x) * q[i, j, L] + x * q[i, j + 1, L])
+                                        + y * ((1 - x) * q[i + 1, j, L]
+                                               + x * q[i + 1, j + 1, L]))
+                            if fu == 1:
+                                out[n, 4] = v[8]
+                                out[n, 5] = v[9]
+                                continue
+                            for hh in (lo, hi):
+                                a = v[0] + hh * v[1]
+                                rx = v[2] + hh * v[5]
+                                ry = v[3] + hh * v[6]
+                                rz = v[4] + hh * v[7]
+                                rr = math.sqrt(rx * rx + ry * ry + rz * rz)
+                                amin = min(amin, a)
+                                amax = max(amax, a)
+                                rmin = min(rmin, rr)
+                                rmax = max(rmax, rr)
+                    out[n, 0] = amin
+                    out[n, 1] = amax
+                    out[n, 2] = rmin
+                    out[n, 3] = rmax
+                    n += 1
+    return out
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def reaching_margins(spans, row0, col0, row1, col1, half_px, pad, width):
+    """(top, bottom, left, right) output pixels beyond the tile rows row0..row1, columns
+    col0..col1 (inclusive, pixel-centre based) of the cells (:func:`cell_spans`) outside it
+    that can reach it: whose rho span, widened by ``pad``, meets that of the tile's own
+    cells (centre within ``half_px`` of the tile) in a bin of a (bins ``width`` wide) their
+    a span, widened by ``pad``, covers."""
+    n = spans.shape[0]
+    own = np.zeros(n, np.bool_)
+    amin = np.inf
+    amax = -np.inf
+    for k in range(n):
+        gr, gc = spans[k, 4], spans[k, 5]
+        if spans[k, 0] == spans[k, 0] and (row0 - half_px <= gr <= row1 + half_px
+                                            and col0 - half_px <= gc <= col1 + half_px):
+            own[k] = True
+            amin = min(amin, spans[k, 0])
+            amax = max(amax, spans[k, 1])
+    out = np.zeros(4)
+    if amax < amin:
+        return out
+    base = amin - 2.0 * pad
+    nbin = int((amax - amin + 4.0 * pad) / width) + 2
+    blo = np.full(nbin, np.inf)
+    bhi = np.full(nbin, -np.inf)
+    for k in range(n):
+        if own[k]:
+            k0 = max(int((spans[k, 0] - pad - base) / width), 0)
+            k1 = min(int((spans[k, 1] + pad - base) / width), nbin - 1)
+            for b in range(k0, k1 + 1):
+                blo[b] = min(blo[b], spans[k, 2])
+                bhi[b] = max(bhi[b], spans[k, 3])
+    for k in range(n):
+        if own[k] or not spans[k, 0] == spans[k, 0]:
+            continue
+        k0 = int((spans[k, 0] - pad - base) / width)
+        k1 = int((spans[k, 1] + pad - base) / width)
+        if k1 < 0 or k0 >= nbin:
+            continue
+        hit = False
+        for b in range(max(k0, 0), min(k1, nbin - 1) + 1):
+            if spans[k, 3] >= blo[b] - pad and spans[k, 2] <= bhi[b] + pad:
+                hit = True
+                break
+        if hit:
+            gr, gc = spans[k, 4], spans[k, 5]
+            out[0] = max(out[0], row0 - (gr - half_px))
+            out[1] = max(out[1], gr + half_px - row1)
+            out[2] = max(out[2], col0 - (gc - half_px))
+            out[3] = max(out[3], gc + half_px - col1)
+    for k in range(4):
+        out[k] = math.ceil(out[k])
+    return out

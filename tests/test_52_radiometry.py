@@ -289,21 +289,25 @@ def test_the_area_splat_is_the_overlap_of_each_triangle_with_each_pixel(rng):
         assert out.sum() == pytest.approx(ref.sum(), rel=0.01)
 
 
-def test_layover_area_does_not_depend_on_the_tiling(tmp_path):
+@pytest.mark.parametrize("heading, doppler", [(90.0, 0.0), (60.0, -322.0)])
+def test_layover_area_does_not_depend_on_the_tiling(tmp_path, heading, doppler):
     """A steep ridge facing the radar at steep incidence (about 30 deg) lays over by its
     height times cot(incidence), about 70 m: a tile's radar pixels must collect the facets
-    that far away, so small tiles give the area the one-tile ortho gives, pixel for pixel."""
-    sc = synthetic.airborne_scene(lines=900, columns=1800, doppler_hz=(0.0,),
-                                  near_range_m=3100.0)
+    that far away, so small tiles give the area the one-tile ortho gives, pixel for pixel;
+    along a track east and, squinted, to the north-east."""
+    sc = synthetic.airborne_scene(lines=900, columns=1800, doppler_hz=(doppler,),
+                                  near_range_m=3100.0, heading_deg=heading)
     sc = replace(sc, calibration=Calibration("constant", beta0_scale=1.0))
     m = models.SensorModel(sc, "rd")
     crs, x0, y0 = utm_at(m, 450, 900)
     n = 700
     tr = from_origin(x0 - 350, y0 + 350, 1.0, 1.0)
     cols, rows = np.meshgrid(np.arange(n), np.arange(n))
-    north = (n / 2 - rows).astype(float)           # metres north of the centre
-    # a 40 m step along east-west whose steep (70 deg) face looks north, to the radar
-    h = 300.0 + np.clip((20.0 - north) * np.tan(np.radians(70.0)), 0.0, 40.0)
+    # metres from the centre toward the radar (to the left of the track)
+    az = np.radians(heading - 90.0)
+    toward = (cols - n / 2) * np.sin(az) + (n / 2 - rows) * np.cos(az)
+    # a 40 m step along the track whose steep (70 deg) face looks to the radar
+    h = 300.0 + np.clip((20.0 - toward) * np.tan(np.radians(70.0)), 0.0, 40.0)
     write_raster(tmp_path / "dem.tif", h, crs, tr)
     write_raster(tmp_path / "one.tif", np.ones((900, 1800), np.float32))
     dem = read_dem(tmp_path / "dem.tif")
