@@ -177,63 +177,59 @@ def cell_spans(q, hn, clo, chi, S, offset):
     their corners (``hn`` the node heights). a = a0 + h na, rho = |w0 + h wn| at a corner,
     everything else bilinear between the block's nodes."""
     NR, NC = clo.shape
+    # the values at every cell corner, bilinear within the blocks
+    sub = np.empty((NR * S + 1, NC * S + 1, 10))
+    hs = np.empty((NR * S + 1, NC * S + 1))
+    for I in range(NR * S + 1):
+        i = min(I // S, NR - 1)
+        y = (I - i * S) / S
+        for J in range(NC * S + 1):
+            j = min(J // S, NC - 1)
+            x = (J - j * S) / S
+            for L in range(10):
+                sub[I, J, L] = ((1 - y) * ((1 - x) * q[i, j, L] + x * q[i, j + 1, L])
+                                + y * ((1 - x) * q[i + 1, j, L] + x * q[i + 1, j + 1, L]))
+            if S > 1:
+                hs[I, J] = ((1 - y) * ((1 - x) * hn[i, j] + x * hn[i, j + 1])
+                            + y * ((1 - x) * hn[i + 1, j] + x * hn[i + 1, j + 1]))
     out = np.full((NR * NC * S * S, 6), np.nan)
-    v = np.empty(10)
     n = 0
-    for i in range(NR):
-        for j in range(NC):
-            for u in range(S):
-                for w in range(S):
-                    if S > 1:
-                        lo = np.inf
-                        hi = -np.inf
-                        for fu in range(2):
-                            for fw in range(2):
-                                y = (u + fu) / S
-                                x = (w + fw) / S
-                                hh = ((1 - y) * ((1 - x) * hn[i, j] + x * hn[i, j + 1])
-                                      + y * ((1 - x) * hn[i + 1, j] + x * hn[i + 1, j + 1]))
-                                lo = min(lo, hh)
-                                hi = max(hi, hh)
-                    else:
-                        lo = clo[i, j]
-                        hi = chi[i, j]
-                    if not (lo == lo and hi == hi):
-                        n += 1
-                        continue
-                    lo += offset
-                    hi += offset
-                    amin = rmin = np.inf
-                    amax = rmax = -np.inf
-                    for fu in range(3):
-                        for fw in range(3):
-                            if (fu == 1) != (fw == 1):
-                                continue        # the four corners and the centre
-                            y = (u + 0.5 * fu) / S
-                            x = (w + 0.5 * fw) / S
-                            for L in range(10):
-                                v[L] = ((1 - y) * ((1 - x) * q[i, j, L] + x * q[i, j + 1, L])
-                                        + y * ((1 - x) * q[i + 1, j, L]
-                                               + x * q[i + 1, j + 1, L]))
-                            if fu == 1:
-                                out[n, 4] = v[8]
-                                out[n, 5] = v[9]
-                                continue
-                            for hh in (lo, hi):
-                                a = v[0] + hh * v[1]
-                                rx = v[2] + hh * v[5]
-                                ry = v[3] + hh * v[6]
-                                rz = v[4] + hh * v[7]
-                                rr = math.sqrt(rx * rx + ry * ry + rz * rz)
-                                amin = min(amin, a)
-                                amax = max(amax, a)
-                                rmin = min(rmin, rr)
-                                rmax = max(rmax, rr)
-                    out[n, 0] = amin
-                    out[n, 1] = amax
-                    out[n, 2] = rmin
-                    out[n, 3] = rmax
-                    n += 1
+    for I in range(NR * S):
+        for J in range(NC * S):
+            if S > 1:
+                lo = min(hs[I, J], hs[I, J + 1], hs[I + 1, J], hs[I + 1, J + 1])
+                hi = max(hs[I, J], hs[I, J + 1], hs[I + 1, J], hs[I + 1, J + 1])
+            else:
+                lo = clo[I, J]
+                hi = chi[I, J]
+            if not (lo == lo and hi == hi):
+                n += 1
+                continue
+            lo += offset
+            hi += offset
+            amin = rmin = np.inf
+            amax = rmax = -np.inf
+            gr = gc = 0.0
+            for (ci, cj) in ((I, J), (I, J + 1), (I + 1, J), (I + 1, J + 1)):
+                gr += 0.25 * sub[ci, cj, 8]
+                gc += 0.25 * sub[ci, cj, 9]
+                for hh in (lo, hi):
+                    a = sub[ci, cj, 0] + hh * sub[ci, cj, 1]
+                    rx = sub[ci, cj, 2] + hh * sub[ci, cj, 5]
+                    ry = sub[ci, cj, 3] + hh * sub[ci, cj, 6]
+                    rz = sub[ci, cj, 4] + hh * sub[ci, cj, 7]
+                    rr = math.sqrt(rx * rx + ry * ry + rz * rz)
+                    amin = min(amin, a)
+                    amax = max(amax, a)
+                    rmin = min(rmin, rr)
+                    rmax = max(rmax, rr)
+            out[n, 0] = amin
+            out[n, 1] = amax
+            out[n, 2] = rmin
+            out[n, 3] = rmax
+            out[n, 4] = gr
+            out[n, 5] = gc
+            n += 1
     return out
 
 
