@@ -91,14 +91,16 @@ def rtc_part(folder, a, read_scene, SensorModel, dem, output_grid):
     cy = full.transform.f - full.height * a.res / 2
     half = a.rtc_size * a.res / 2
     g4 = output_grid(m, dem, a.res, full.crs, (cx - half, cy - half, cx + half, cy + half))
-    times = {}
-    for q in ("dn", "gamma0-rtc", "dn", "gamma0-rtc"):
+    times = {"dn": [], "gamma0-rtc": []}
+    for q in ("dn", "gamma0-rtc") * (a.rtc_repeat + 1):      # the first pair warms up
         t0 = time.perf_counter()
         single_scene_ortho(m, folder / "img.tif", dem, g4, folder / f"{q}.tif",
                            OrthoOptions(radiometry=q), {})
-        times[q] = time.perf_counter() - t0
-    print(f"gamma0-rtc {g4.width} x {g4.height}: {times['gamma0-rtc']:.1f} s vs plain "
-          f"{times['dn']:.1f} s ({times['gamma0-rtc'] / times['dn']:.2f}x)")
+        times[q].append(time.perf_counter() - t0)
+    rtc, dn = times["gamma0-rtc"][1:], times["dn"][1:]
+    pairs = " ".join(f"{r / d:.2f}" for r, d in zip(rtc, dn))
+    print(f"gamma0-rtc {g4.width} x {g4.height}: best {min(rtc):.2f} s vs plain best "
+          f"{min(dn):.2f} s ({min(rtc) / min(dn):.2f}x); run by run {pairs}")
 
 
 def main():
@@ -107,6 +109,8 @@ def main():
     ap.add_argument("--memory-size", type=int, default=20000)
     ap.add_argument("--res", type=float, default=0.5)
     ap.add_argument("--rtc-size", type=int, default=3000)
+    ap.add_argument("--rtc-repeat", type=int, default=3,
+                    help="timed gamma0-rtc / plain pairs (after one warm-up pair)")
     ap.add_argument("--rtc-only", action="store_true",
                     help="only part 4 (gamma0-rtc against the plain ortho)")
     ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
