@@ -34,7 +34,17 @@ def _transformer(src: str, dst: str) -> pyproj.Transformer:
 
 
 def _crs_key(crs) -> str:
-    return crs.to_wkt() if isinstance(crs, pyproj.CRS) else _text_key(str(crs))
+    if not isinstance(crs, pyproj.CRS):
+        return _text_key(str(crs))
+    hit = _WKT.get(id(crs))
+    if hit is None or hit[0] is not crs:
+        if len(_WKT) > 256:
+            _WKT.clear()
+        hit = _WKT[id(crs)] = (crs, crs.to_wkt())      # the CRS kept: its id stays its own
+    return hit[1]
+
+
+_WKT: dict = {}
 
 
 @lru_cache(maxsize=64)
