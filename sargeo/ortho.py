@@ -304,12 +304,14 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
     return line, col, err
 
 
-def ground_points(grid: OutputGrid, tile: Tile, dem: Dem, step: int = 16, normals=True):
+def ground_points(grid: OutputGrid, tile: Tile, dem: Dem, step: int = 16, normals=True,
+                  out=None):
     """ECEF (rows, cols, 3) of the DEM surface under every pixel centre of ``tile``, the mean
     ellipsoid normal (3,) and the ellipsoid normals (rows, cols, 3; None unless
     ``normals``): the ellipsoid point and normal bilinear from nodes every ``step`` pixels
     (exact at the nodes, micrometres between them), plus the DEM height along the normal
-    (P = P0 + h n for geodetic coordinates)."""
+    (P = P0 + h n for geodetic coordinates). Without normals the points go into ``out``
+    (rows, cols, 3) if given."""
     from . import raster_kernels
     rows, cols = tile.rows, tile.cols
     if min(rows, cols) < 2:
@@ -329,9 +331,10 @@ def ground_points(grid: OutputGrid, tile: Tile, dem: Dem, step: int = 16, normal
         ecef = np.moveaxis(vals[0:3] + h[None] * vals[3:6], 0, -1)
         return ecef, n.mean(0), np.moveaxis(vals[3:6], 0, -1) if normals else None
     if not normals:
-        return (raster_kernels.surface_points(nr, nc, vals, dem.heights_m,
-                                              float(dem.geoid_offset_m), rows, cols),
-                n.mean(0), None)
+        out = np.empty((rows, cols, 3)) if out is None else out
+        raster_kernels.surface_points(nr, nc, vals, dem.heights_m, float(dem.geoid_offset_m),
+                                      out)
+        return out, n.mean(0), None
     out = raster_kernels.bilinear_nodes(nr, nc, vals, rows, cols)
     h = dem.sample_index(out[6], out[7])
     ecef = np.moveaxis(out[0:3] + h[None] * out[3:6], 0, -1)

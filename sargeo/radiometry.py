@@ -158,6 +158,7 @@ def to_db(power):
 # illuminated area in radar geometry (compiled)
 
 import math  # noqa: E402
+import threading  # noqa: E402
 
 import numba as nb  # noqa: E402
 
@@ -262,7 +263,6 @@ def _edge(acc, x0, y0, x1, y1, w, nrows, ncols):
         r += 1
 
 
-@nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def accumulate_area(line, col, ecef, t, track, t0, dt, up, r0, c0, out, threads):
     """Illuminated area (m^2) of the facets of a grid of ground points, projected on the plane
     perpendicular to the look direction, added into radar pixels ``out`` (first row r0,
@@ -279,18 +279,49 @@ def accumulate_area(line, col, ecef, t, track, t0, dt, up, r0, c0, out, threads)
     coverage accumulation of anti-aliasing rasterizers (:func:`_edge`: each edge adds only to
     the pixels it crosses, and the prefix sum along each row of the buffer is the coverage).
     An edge two triangles share is rasterized once, with the difference of their densities:
-    three edges per cell instead of six. Bands of
-    rows run on ``threads`` threads, each into its own buffers, summed at the end.
-    (``threads`` comes from the caller: numba cannot cache a function that asks for it.)"""
+    three edges per cell instead of six. Bands of 32 rows are dealt out in turn to
+    ``threads`` threads, each adding into its own buffer (:func:`scratch`), summed at the
+    end."""
     R, C = line.shape
     rows, cols = out.shape
     if R < 2 or C < 2:
         return
     nchunk = min(threads, max(1, (R - 1) // 16))
-    accs = np.zeros((nchunk, rows, cols + 2))
+    accs = scratch("accumulation", (nchunk, rows, cols + 2))
+    accs.fill(0.0)
+    _accumulate(line, col, ecef, t, track, t0, dt, up, r0, c0, out, accs)
+
+
+_SCRATCH = threading.local()
+
+
+def scratch(name: str, shape) -> np.ndarray:
+    """A float64 array of ``shape`` in this thread's scratch buffer ``name`` (grown as
+    needed, its values left as they were; valid until the next call for ``name`` in the
+    same thread). Large per-tile arrays live here: fresh ones would cost their page faults
+    again on every tile. Arrays over 64 MB are not kept."""
+    n = int(np.prod(shape))
+    if n > 8 << 20:
+        return np.empty(shape)
+    bufs = _SCRATCH.__dict__.setdefault("bufs", {})
+    buf = bufs.get(name)
+    if buf is None or buf.size < n:
+        buf = bufs[name] = np.empty(n)
+    return buf[:n].reshape(shape)
+
+
+@nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def _accumulate(line, col, ecef, t, track, t0, dt, up, r0, c0, out, accs):
+    """:func:`accumulate_area` into the zeroed buffers ``accs`` (threads, rows, cols + 2)."""
+    R, C = line.shape
+    rows, cols = out.shape
+    nchunk = accs.shape[0]
+    # bands of 32 cell rows, dealt out in turn (the work per row varies across a tile)
+    nband = (R - 1 + 31) // 32
     for k in nb.prange(nchunk):
-        _band(line, col, ecef, t, track, t0, dt, up, r0, c0, accs[k],
-              (R - 1) * k // nchunk, (R - 1) * (k + 1) // nchunk)
+        for b in range(k, nband, nchunk):
+            _band(line, col, ecef, t, track, t0, dt, up, r0, c0, accs[k], 32 * b,
+                  min(32 * (b + 1), R - 1))
     for i in nb.prange(rows):
         run = 0.0
         for j in range(cols):
@@ -594,6 +625,8 @@ def _cut(model, tile, ext, line, col, extra):
     window = _window(model, *inner)
     if window is None:
         box = (a, a, b, b)
+    elif ext.rows * ext.cols < 1.1 * tile.rows * tile.cols:
+        box = (0, ext.rows, 0, ext.cols)      # little to cut: not worth the test
     else:
         box = _reach_box(np.ascontiguousarray(line), np.ascontiguousarray(col), a, b,
                          tile.rows, tile.cols, window[0], window[1], extra)
@@ -615,12 +648,15 @@ def illuminated_ratio(model, grid, dem, geometry: AreaGeometry):
     r0, r1, c0, c1 = geometry.window
     acc = np.zeros((r1 - r0, c1 - c0))
     line, col = geometry.line, geometry.col
-    ecef, up, _ = ground_points(grid, geometry.ext, dem, normals=False)
+    ecef, up, _ = ground_points(grid, geometry.ext, dem, normals=False,
+                                out=scratch("ground points",
+                                            (geometry.ext.rows, geometry.ext.cols, 3)))
     t, _, _ = model.image_times(line, col)
     track = track_samples(model, t)
     if track is not None:
         accumulate_area(line, col, ecef, t, *track, up, r0, c0, acc, nb.get_num_threads())
-    return acc / beta_area(model, np.arange(r0, r1), np.arange(c0, c1))
+    acc /= beta_area(model, np.arange(r0, r1), np.arange(c0, c1))
+    return acc
 
 
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")

@@ -55,14 +55,14 @@ def bilinear_nodes(node_r, node_c, vals, rows, cols):
     return out
 
 
-@_sized(lambda node_r, node_c, vals, dem, offset, rows, cols: rows * cols)
-def surface_points(node_r, node_c, vals, dem, offset, rows, cols):
-    """ECEF (rows, cols, 3) of the DEM surface at every pixel of a rows x cols block:
+@_sized(lambda node_r, node_c, vals, dem, offset, out: out.shape[0] * out.shape[1])
+def surface_points(node_r, node_c, vals, dem, offset, out):
+    """ECEF ``out`` (rows, cols, 3) of the DEM surface at every pixel of a rows x cols block:
     ``vals`` (8, nr, nc) holds at the nodes (as :func:`bilinear_nodes`) the ellipsoid point
     (3), its normal (3) and the DEM's pixel-centre (column, row) index; per pixel the
     bilinear of these, plus the DEM height (bilinear, plus ``offset``) along the normal."""
     nr = node_r.size
-    out = np.empty((rows, cols, 3))
+    rows, cols = out.shape[0], out.shape[1]
     cj, cw = node_cells(node_c, cols)
     for i in nb.prange(rows):
         q = 0
@@ -80,7 +80,6 @@ def surface_points(node_r, node_c, vals, dem, offset, rows, cols):
             h = bilinear_at(dem, v[6], v[7]) + offset
             for L in range(3):
                 out[i, k, L] = v[L] + h * v[3 + L]
-    return out
 
 
 @nb.njit(cache=True, nogil=True)
