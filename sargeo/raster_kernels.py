@@ -179,28 +179,28 @@ def cell_spans(q, hn, clo, chi, S, offset):
     # the values at every cell corner, bilinear within the blocks
     sub = np.empty((NR * S + 1, NC * S + 1, 10))
     hs = np.empty((NR * S + 1, NC * S + 1))
-    for I in range(NR * S + 1):
-        i = min(I // S, NR - 1)
-        y = (I - i * S) / S
-        for J in range(NC * S + 1):
-            j = min(J // S, NC - 1)
-            x = (J - j * S) / S
+    for ri in range(NR * S + 1):
+        i = min(ri // S, NR - 1)
+        y = (ri - i * S) / S
+        for rj in range(NC * S + 1):
+            j = min(rj // S, NC - 1)
+            x = (rj - j * S) / S
             for L in range(10):
-                sub[I, J, L] = ((1 - y) * ((1 - x) * q[i, j, L] + x * q[i, j + 1, L])
+                sub[ri, rj, L] = ((1 - y) * ((1 - x) * q[i, j, L] + x * q[i, j + 1, L])
                                 + y * ((1 - x) * q[i + 1, j, L] + x * q[i + 1, j + 1, L]))
             if S > 1:
-                hs[I, J] = ((1 - y) * ((1 - x) * hn[i, j] + x * hn[i, j + 1])
+                hs[ri, rj] = ((1 - y) * ((1 - x) * hn[i, j] + x * hn[i, j + 1])
                             + y * ((1 - x) * hn[i + 1, j] + x * hn[i + 1, j + 1]))
     out = np.full((NR * NC * S * S, 6), np.nan)
     n = 0
-    for I in range(NR * S):
-        for J in range(NC * S):
+    for ri in range(NR * S):
+        for rj in range(NC * S):
             if S > 1:
-                lo = min(hs[I, J], hs[I, J + 1], hs[I + 1, J], hs[I + 1, J + 1])
-                hi = max(hs[I, J], hs[I, J + 1], hs[I + 1, J], hs[I + 1, J + 1])
+                lo = min(hs[ri, rj], hs[ri, rj + 1], hs[ri + 1, rj], hs[ri + 1, rj + 1])
+                hi = max(hs[ri, rj], hs[ri, rj + 1], hs[ri + 1, rj], hs[ri + 1, rj + 1])
             else:
-                lo = clo[I, J]
-                hi = chi[I, J]
+                lo = clo[ri, rj]
+                hi = chi[ri, rj]
             if not (lo == lo and hi == hi):
                 n += 1
                 continue
@@ -209,7 +209,7 @@ def cell_spans(q, hn, clo, chi, S, offset):
             amin = rmin = np.inf
             amax = rmax = -np.inf
             gr = gc = 0.0
-            for (ci, cj) in ((I, J), (I, J + 1), (I + 1, J), (I + 1, J + 1)):
+            for (ci, cj) in ((ri, rj), (ri, rj + 1), (ri + 1, rj), (ri + 1, rj + 1)):
                 gr += 0.25 * sub[ci, cj, 8]
                 gc += 0.25 * sub[ci, cj, 9]
                 for hh in (lo, hi):
