@@ -224,9 +224,11 @@ def _run(args, paths, options, mosaic_layers, remote) -> int:
                         m.scene.id, 100 * cov.fraction)
     if args.radiometry != "dn":
         for m in models:
-            if m.scene.sicd is not None and args.radiometry == "gamma0-rtc":
-                raise InputError(m.scene.source, "--radiometry", "dn, beta0, sigma0 or gamma0 "
-                                 "for a SICD (terrain flattening of SICD is not done yet)")
+            if (m.scene.sicd is not None and args.radiometry == "gamma0-rtc"
+                    and m.scene.sicd.image_plane != "SLANT"):
+                raise InputError(m.scene.source, "Grid.ImagePlane", "SLANT for --radiometry "
+                                 "gamma0-rtc (its pixels' slant-plane area A_beta)",
+                                 got=m.scene.sicd.image_plane or "none")
         if args.noise_removal:         # before any work (the tiles check it too)
             from sargeo.radiometry import require_noise
             for m in models:

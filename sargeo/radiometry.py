@@ -789,7 +789,7 @@ def _relief_margins(model, dem, grid, tile, cap):
         return 2, 2, 2, 2
     lon, lat = np.concatenate([corners(0, 0, 0, 0), corners(*big)], axis=1)
     p = geodetic_to_ecef(np.radians(lat), np.radians(lon), np.full(lat.size, 0.5 * sum(hr)))
-    t = model.azimuth_time(p)[0]
+    t = model.ground_to_image(p).time_s
     ok = np.isfinite(t)
     if not ok.any():
         return 2, 2, 2, 2
@@ -873,13 +873,14 @@ def _dem_reach(model, dem, grid, tile, margins):
     # the straight track: the tangent at the middle's time, and how far the trajectory
     # leaves it over the times of the corners
     hm = float(np.nanmean(clo)) + dem.geoid_offset_m
-    t_mid = model.azimuth_time(geodetic_to_ecef(np.radians([lat.mean()]),
-                                                np.radians([lon.mean()]), np.array([hm])))[0]
+    t_mid = model.ground_to_image(geodetic_to_ecef(np.radians([lat.mean()]),
+                                                   np.radians([lon.mean()]),
+                                                   np.array([hm]))).time_s
     if not np.isfinite(t_mid).all():
         return margins
     st = model.state(t_mid)[0]
     s0, vhat = st[0:3], st[3:6] / np.linalg.norm(st[3:6])
-    t_ends = model.azimuth_time(p0[[0, -1]] + hm * nrm[[0, -1]])[0]
+    t_ends = model.ground_to_image(p0[[0, -1]] + hm * nrm[[0, -1]]).time_s
     bend = 0.0
     if np.isfinite(t_ends).all():
         ts = np.linspace(min(t_ends.min(), t_mid[0]), max(t_ends.max(), t_mid[0]), 9)

@@ -77,6 +77,7 @@ class SicdGeometry:
     wavelength_m: float = 0.03     # centre wavelength (RadarCollection)
     raster: Optional[str] = None   # the NITF itself (its I/Q image), None for an XML
     radiometric: Optional[dict] = None   # {beta0|sigma0|gamma0: 2-D SF polynomial}
+    image_plane: str = ""          # Grid.ImagePlane: SLANT, GROUND or OTHER
     polar_ang: Optional[np.ndarray] = None
     ksf: Optional[np.ndarray] = None
     time_ca: Optional[np.ndarray] = None
@@ -317,6 +318,7 @@ def read_sicd(path) -> SicdGeometry:
     return SicdGeometry(
         wavelength_m=wavelength, raster=raster, radiometric=radiometric,
         source=src, rows=int(im.NumRows), cols=int(im.NumCols),
+        image_plane=str(grid.ImagePlane or "").upper(),
         first_row=int(im.FirstRow or 0), first_col=int(im.FirstCol or 0),
         scp_pixel=np.asarray(_need(src, im.SCPPixel, "ImageData.SCPPixel").get_array(), float),
         scp=np.asarray(scp, float),
@@ -399,9 +401,12 @@ class SicdModel(SensorModel):
         return GroundSolution(p, np.isfinite(p[:, 0]), np.ones(p.shape[0], dtype=np.int64))
 
     def image_times(self, line, column):
-        t, _, _, r, _ = self.sicd.rrdot(*self.sicd.image_coordinates(
-            np.atleast_1d(line), np.atleast_1d(column)))
-        return t, t, r
+        """(COA time, COA time, range) of image positions (any shape; NaN stays NaN)."""
+        line, column = np.broadcast_arrays(np.atleast_1d(np.asarray(line, float)),
+                                           np.atleast_1d(np.asarray(column, float)))
+        t, _, _, r, _ = self.sicd.rrdot(*self.sicd.image_coordinates(line.ravel(),
+                                                                     column.ravel()))
+        return t.reshape(line.shape), t.reshape(line.shape), r.reshape(line.shape)
 
     def image_coordinates(self, t, r, ok=None, burst=None):
         raise NotImplementedError("a SICD grid has no time/range image coordinates")

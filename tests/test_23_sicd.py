@@ -163,6 +163,42 @@ def test_ortho_of_a_sicd_is_the_sicd_projection(tmp_path, capsys):
     assert np.allclose(s0[ok], want, rtol=1e-5)
 
 
+def test_terrain_flattened_gamma0_of_a_sicd_on_flat_ground(tmp_path, capsys):
+    """The RCM chip (slant image plane) on a flat DEM: gamma0-rtc equals beta0 tan(theta),
+    theta the incidence (the ortho's own layer) within 0.01 dB at every pixel more than two
+    radar pixels (16 m) inside the image; beta0 is the product's BetaZeroSFPoly |pixel|^2
+    and A_beta its row x column sample spacing."""
+    import cv2
+    import rasterio
+    from rasterio.transform import from_origin
+    f = next(f for f in FILES if f.endswith("sicd_50x50.nitf"))
+    g = sicd.read_sicd(f)
+    assert g.image_plane == "SLANT"
+    lon, lat, _ = from_ecef(g.image_to_ground([25.0], [25.0], 50.0))
+    step, n = 0.0005, 140
+    dem = tmp_path / "flat.tif"
+    with rasterio.open(dem, "w", driver="GTiff", width=n, height=n, count=1, dtype="float32",
+                       crs="EPSG:4326", transform=from_origin(lon[0] - 0.035, lat[0] + 0.035,
+                                                              step, step)) as ds:
+        ds.write(np.full((1, n, n), 50.0, np.float32))
+    res = {}
+    for q, layers in (("gamma0-rtc", []), ("beta0", ["--layers", "incidence"])):
+        out = tmp_path / f"{q}.tif"
+        code = main(["ortho", f, "--dem", str(dem), "--out", str(out), "--resolution", "1",
+                     "--radiometry", q] + layers)
+        assert code == 0, capsys.readouterr().err
+        with rasterio.open(out) as ds:
+            res[q] = ds.read()
+    rtc, b0, inc = res["gamma0-rtc"][0], res["beta0"][0], res["beta0"][1]
+    ok = (np.isfinite(rtc) & np.isfinite(b0) & np.isfinite(inc)).astype(np.uint8)
+    ok = cv2.erode(ok, np.ones((33, 33), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                   borderValue=0).astype(bool)
+    assert ok.sum() > 20000
+    d = 10 * np.log10(rtc[ok] / (b0[ok] * np.tan(np.radians(inc[ok]))))
+    print(f"SICD flat: gamma0-rtc - beta0 tan(theta) max |{np.abs(d).max():.4f}| dB")
+    assert np.abs(d).max() < 0.01
+
+
 def test_commands_that_need_the_time_grid_refuse_a_sicd(tmp_path, capsys):
     f = next(f for f in FILES if f.endswith("sicd_50x50.nitf"))
     pts = tmp_path / "p.csv"
