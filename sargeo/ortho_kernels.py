@@ -13,7 +13,7 @@ import numpy as np
 from . import _kernel_cache  # noqa: F401 - the kernel cache, before any kernel
 
 from .kernels import _sized
-from .raster_kernels import bilinear_at, node_cells
+from .raster_kernels import bilinear_at, node_cells, node_row, node_values
 
 
 @_sized(lambda node_r, node_c, nodes, *a: a[-2] * a[-1])
@@ -25,7 +25,6 @@ def interpolated_lut(node_r, node_c, nodes, dem, geoid_offset_m, h0, h1, h2, lin
     heights h0, h1, h2 (3 + 3 layers). Per pixel: bilinear in the nodes, the DEM height
     bilinear at the interpolated DEM index (as :func:`sargeo.raster_kernels.bilinear_sample`), and
     the quadratic in height through the three levels."""
-    nr = node_r.size
     out_l = np.empty((rows, cols))
     out_c = np.empty((rows, cols))
     cj, cw = node_cells(node_c, cols)
@@ -33,18 +32,10 @@ def interpolated_lut(node_r, node_c, nodes, dem, geoid_offset_m, h0, h1, h2, lin
     d10 = (h1 - h0) * (h1 - h2)
     d20 = (h2 - h0) * (h2 - h1)
     for i in nb.prange(rows):
-        q = 0
-        while q < nr - 2 and node_r[q + 1] <= i:
-            q += 1
-        rw = (i - node_r[q]) / (node_r[q + 1] - node_r[q])
+        q, rw = node_row(node_r, i)
         v = np.empty(8)
         for k in range(cols):
-            j = cj[k]
-            w = cw[k]
-            for L in range(8):
-                a = nodes[L, q, j] * (1.0 - w) + nodes[L, q, j + 1] * w
-                b = nodes[L, q + 1, j] * (1.0 - w) + nodes[L, q + 1, j + 1] * w
-                v[L] = a * (1.0 - rw) + b * rw
+            node_values(nodes, q, rw, cj[k], cw[k], v)
             h = bilinear_at(dem, v[0], v[1])
             if not h == h:
                 out_l[i, k] = math.nan

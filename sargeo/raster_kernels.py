@@ -33,25 +33,40 @@ def node_cells(node_c, cols):
     return cj, cw
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def node_row(node_r, i):
+    """The node interval pixel row i falls in (index of its upper node) and its fractional
+    position in it (the row counterpart of :func:`node_cells`)."""
+    q = 0
+    while q < node_r.size - 2 and node_r[q + 1] <= i:
+        q += 1
+    return q, (i - node_r[q]) / (node_r[q + 1] - node_r[q])
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def node_values(vals, q, rw, j, w, v):
+    """``v[L]``: the bilinear of the node values ``vals[L]`` (L, nr, nc) in the node cell
+    (q, j) at fractions (rw, w), for every L < v.size."""
+    for L in range(v.size):
+        a = vals[L, q, j] * (1.0 - w) + vals[L, q, j + 1] * w
+        b = vals[L, q + 1, j] * (1.0 - w) + vals[L, q + 1, j + 1] * w
+        v[L] = a * (1.0 - rw) + b * rw
+
+
 @_sized(lambda node_r, node_c, vals, rows, cols: rows * cols)
 def bilinear_nodes(node_r, node_c, vals, rows, cols):
     """Bilinear interpolation of node values ``vals`` (L, nr, nc), given at integer pixel rows
     ``node_r`` and columns ``node_c`` (increasing), to every pixel of a rows x cols block."""
-    nl, nr, nc = vals.shape
+    nl = vals.shape[0]
     out = np.empty((nl, rows, cols))
     cj, cw = node_cells(node_c, cols)
     for i in nb.prange(rows):
-        q = 0
-        while q < nr - 2 and node_r[q + 1] <= i:
-            q += 1
-        rw = (i - node_r[q]) / (node_r[q + 1] - node_r[q])
+        q, rw = node_row(node_r, i)
+        v = np.empty(nl)
         for k in range(cols):
-            j = cj[k]
-            w = cw[k]
+            node_values(vals, q, rw, cj[k], cw[k], v)
             for L in range(nl):
-                a = vals[L, q, j] * (1.0 - w) + vals[L, q, j + 1] * w
-                b = vals[L, q + 1, j] * (1.0 - w) + vals[L, q + 1, j + 1] * w
-                out[L, i, k] = a * (1.0 - rw) + b * rw
+                out[L, i, k] = v[L]
     return out
 
 
@@ -61,22 +76,13 @@ def surface_points(node_r, node_c, vals, dem, offset, out):
     ``vals`` (8, nr, nc) holds at the nodes (as :func:`bilinear_nodes`) the ellipsoid point
     (3), its normal (3) and the DEM's pixel-centre (column, row) index; per pixel the
     bilinear of these, plus the DEM height (bilinear, plus ``offset``) along the normal."""
-    nr = node_r.size
     rows, cols = out.shape[0], out.shape[1]
     cj, cw = node_cells(node_c, cols)
     for i in nb.prange(rows):
-        q = 0
-        while q < nr - 2 and node_r[q + 1] <= i:
-            q += 1
-        rw = (i - node_r[q]) / (node_r[q + 1] - node_r[q])
+        q, rw = node_row(node_r, i)
         v = np.empty(8)
         for k in range(cols):
-            j = cj[k]
-            w = cw[k]
-            for L in range(8):
-                a = vals[L, q, j] * (1.0 - w) + vals[L, q, j + 1] * w
-                b = vals[L, q + 1, j] * (1.0 - w) + vals[L, q + 1, j + 1] * w
-                v[L] = a * (1.0 - rw) + b * rw
+            node_values(vals, q, rw, cj[k], cw[k], v)
             h = bilinear_at(dem, v[6], v[7]) + offset
             for L in range(3):
                 out[i, k, L] = v[L] + h * v[3 + L]
