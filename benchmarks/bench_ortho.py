@@ -103,13 +103,20 @@ def rtc_part(folder, a, read_scene, SensorModel, dem, output_grid):
           f"{min(dn):.2f} s ({min(rtc) / min(dn):.2f}x); run by run {pairs}")
 
 
+def positive_int(text):
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {text}")
+    return n
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=10000)
     ap.add_argument("--memory-size", type=int, default=20000)
     ap.add_argument("--res", type=float, default=0.5)
     ap.add_argument("--rtc-size", type=int, default=3000)
-    ap.add_argument("--rtc-repeat", type=int, default=3,
+    ap.add_argument("--rtc-repeat", type=positive_int, default=3,
                     help="timed gamma0-rtc / plain pairs (after one warm-up pair)")
     ap.add_argument("--rtc-only", action="store_true",
                     help="only part 4 (gamma0-rtc against the plain ortho)")

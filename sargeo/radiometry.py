@@ -270,8 +270,8 @@ def accumulate_area(line, col, ecef, t, track, t0, dt, up, r0, c0, out, threads)
     imaged), ``ecef`` (R, C, 3) the points, ``t`` (R, C) the times they are imaged, ``track``
     (K, 3) sensor positions at times t0 + k dt (linear between them, :func:`track_samples`),
     ``up`` (3,) a vector on the side facets face. Every cell of four neighbouring points is
-    two triangles, seen from the sensor at the mean of its corners' times; a triangle facing
-    away from the sensor adds nothing.
+    two triangles, both seen from the midpoint of their shared diagonal towards the sensor at
+    the diagonal's mean time; a triangle facing away from the sensor adds nothing.
 
     Each triangle spreads its area over the radar pixels in proportion to its exact overlap
     with each: its area per unit of its signed radar area (a flipped triangle, in layover,
@@ -367,11 +367,10 @@ def facet_densities(line, col, ecef, t, track, t0, dt, up, r0, c0, acc, dens, i,
         if not (la == la and ca == ca and lc == lc and cc == cc):
             continue
         # the look direction: from the diagonal's midpoint to the sensor
-        u = (0.5 * (t[i, j] + t[i + 1, j + 1]) - t0) / dt
-        if not u == u:
+        tm = 0.5 * (t[i, j] + t[i + 1, j + 1])
+        if not tm == tm:
             continue
-        k = min(max(int(math.floor(u)), 0), track.shape[0] - 2)
-        f = min(max(u - k, 0.0), 1.0)
+        k, f = _track_cell(track, t0, dt, tm)
         ax, ay, az = ecef[i, j, 0], ecef[i, j, 1], ecef[i, j, 2]
         qx, qy, qz = ecef[i + 1, j + 1, 0], ecef[i + 1, j + 1, 1], ecef[i + 1, j + 1, 2]
         lx = track[k, 0] + f * (track[k + 1, 0] - track[k, 0]) - 0.5 * (ax + qx)
@@ -508,16 +507,22 @@ def sensor_at(model, t) -> np.ndarray:
 def _track_positions(t, t0, dt, st, out):
     """Positions at times ``t`` linear between the samples ``st`` at t0 + k dt (clamped to
     the ends; NaN times give NaN)."""
-    last = st.shape[0] - 1
     for n in range(t.size):
         if not t[n] == t[n]:
             out[n, :] = np.nan
             continue
-        u = (t[n] - t0) / dt
-        k = min(max(int(math.floor(u)), 0), last - 1)
-        f = min(max(u - k, 0.0), 1.0)
+        k, f = _track_cell(st, t0, dt, t[n])
         for c in range(3):
             out[n, c] = st[k, c] + f * (st[k + 1, c] - st[k, c])
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _track_cell(st, t0, dt, t):
+    """The sample interval k (of samples ``st`` at t0 + k dt) that time t falls in and its
+    fraction f in it, both clamped to the samples' span."""
+    u = (t - t0) / dt
+    k = min(max(int(math.floor(u)), 0), st.shape[0] - 2)
+    return k, min(max(u - k, 0.0), 1.0)
 
 
 def _geocode_around(model, grid, tile, ext, dem, inner):
@@ -528,9 +533,8 @@ def _geocode_around(model, grid, tile, ext, dem, inner):
     step = node_step(model, grid)
     line = np.full((ext.rows, ext.cols), np.nan)
     col = np.full((ext.rows, ext.cols), np.nan)
+    _paste(line, col, tile, ext, inner)
     top, left = tile.row0 - ext.row0, tile.col0 - ext.col0
-    line[top:top + tile.rows, left:left + tile.cols] = inner[0]
-    col[top:top + tile.rows, left:left + tile.cols] = inner[1]
     bottom = top + tile.rows
     right = left + tile.cols
     strips = [(0, top, 0, ext.cols), (bottom, ext.rows, 0, ext.cols),
@@ -597,6 +601,7 @@ def area_geometry(model, grid, tile, dem, inner=None, coarse: int = 4) -> AreaGe
 
 
 def _paste(line, col, tile, ext, inner):
+    """The tile's own positions ``inner`` into those of ``ext`` (a tile around it)."""
     a, b = tile.row0 - ext.row0, tile.col0 - ext.col0
     line[a:a + tile.rows, b:b + tile.cols] = inner[0]
     col[a:a + tile.rows, b:b + tile.cols] = inner[1]
@@ -743,6 +748,31 @@ def layover_margins_px(model, dem, grid, tile, cap: int = 512):
     return _dem_reach(model, dem, grid, tile, loose)
 
 
+def _corners_lonlat(grid, tile, margins):
+    """(lon, lat) of the four corner pixels of ``tile`` grown by ``margins`` (top, bottom,
+    left, right output pixels)."""
+    from .geodesy import transform_xy
+    from .io.raster import pixel_centres
+    top, bottom, left, right = margins
+    r = np.array([tile.row0 - top, tile.row0 - top, tile.row0 + tile.rows + bottom,
+                  tile.row0 + tile.rows + bottom], float)
+    c = np.array([tile.col0 - left, tile.col0 + tile.cols + right, tile.col0 - left,
+                  tile.col0 + tile.cols + right], float)
+    return transform_xy(*pixel_centres(grid.transform, r, c), grid.crs, "EPSG:4326")
+
+
+def _dem_window(dem, lon, lat, pad: int):
+    """(row0, row1, col0, col1) of the DEM's heights around the points (lon, lat), ``pad``
+    pixels beyond them (clipped to the DEM)."""
+    from .geodesy import transform_xy
+    dc, dr = dem.index_of(*transform_xy(lon, lat, "EPSG:4326", dem.crs))
+    rows, cols = dem.heights_m.shape
+    return (int(np.clip(np.floor(dr.min()) - pad, 0, rows - 1)),
+            int(np.clip(np.ceil(dr.max()) + pad + 1, 1, rows)),
+            int(np.clip(np.floor(dc.min()) - pad, 0, cols - 1)),
+            int(np.clip(np.ceil(dc.max()) + pad + 1, 1, cols)))
+
+
 def _relief_margins(model, dem, grid, tile, cap):
     """Layover margins (top, bottom, left, right) from the relief alone. The points that
     share a point's range and Doppler lie on a circle
@@ -753,27 +783,16 @@ def _relief_margins(model, dem, grid, tile, cap):
     incidence at the corners of the tile and of the margins, on both sides along that
     perpendicular; 2 pixels across it. The margins start at ``cap`` pixels and shrink with
     the relief within them until they no longer do."""
-    from .geodesy import enu_basis, geodetic, geodetic_to_ecef, transform_xy
-    from .io.raster import pixel_centres
+    from .geodesy import enu_basis, geodetic, geodetic_to_ecef
     res_m = grid.resolution * (111e3 if grid.crs.is_geographic else 1.0)
     dem_px_m = abs(dem.transform.a) * (111e3 if dem.crs.is_geographic else 1.0)
 
     def corners(t, b, left, right):
-        r = np.array([tile.row0 - t, tile.row0 - t, tile.row0 + tile.rows + b,
-                      tile.row0 + tile.rows + b], float)
-        c = np.array([tile.col0 - left, tile.col0 + tile.cols + right, tile.col0 - left,
-                      tile.col0 + tile.cols + right], float)
-        x, y = pixel_centres(grid.transform, r, c)
-        return transform_xy(x, y, grid.crs, "EPSG:4326")
+        return _corners_lonlat(grid, tile, (t, b, left, right))
 
     def relief(margins):
-        lon, lat = corners(*margins)
-        dc, dr = dem.index_of(*transform_xy(lon, lat, "EPSG:4326", dem.crs))
-        rows, cols = dem.heights_m.shape
-        win = dem.heights_m[int(np.clip(np.floor(dr.min()) - 1, 0, rows - 1)):
-                            int(np.clip(np.ceil(dr.max()) + 2, 1, rows)),
-                            int(np.clip(np.floor(dc.min()) - 1, 0, cols - 1)):
-                            int(np.clip(np.ceil(dc.max()) + 2, 1, cols))]
+        a0, a1, b0, b1 = _dem_window(dem, *corners(*margins), 1)
+        win = dem.heights_m[a0:a1, b0:b1]
         if not np.isfinite(win).any():
             return None
         return float(np.nanmin(win)), float(np.nanmax(win))
@@ -827,28 +846,17 @@ def _dem_reach(model, dem, grid, tile, margins):
     spans the (a, rho) of its corners between its lowest and highest height (over a part of
     a DEM pixel the bilinear surface lies between the heights at its corners). A cell
     outside the tile reaches when its span meets, in its bins of a, the rho span of the
-    tile's own cells widened by a facet's reach (:func:`_reaching_margins`)."""
+    tile's own cells widened by a facet's reach
+    (:func:`sargeo.raster_kernels.reaching_margins`)."""
     from . import raster_kernels
     from .geodesy import geodetic_to_ecef, transform_xy
     from .io.raster import pixel_centres
     res_m = grid.resolution * (111e3 if grid.crs.is_geographic else 1.0)
     unit = 111e3 if dem.crs.is_geographic else 1.0
     dem_px_m = max(abs(dem.transform.a), abs(dem.transform.e)) * unit
-    top, bottom, left, right = margins
-    r = np.array([tile.row0 - top, tile.row0 - top, tile.row0 + tile.rows + bottom,
-                  tile.row0 + tile.rows + bottom], float)
-    c = np.array([tile.col0 - left, tile.col0 + tile.cols + right, tile.col0 - left,
-                  tile.col0 + tile.cols + right], float)
-    dc, dr = dem.index_of(*transform_xy(*transform_xy(*pixel_centres(grid.transform, r, c),
-                                                      grid.crs, "EPSG:4326"),
-                                        "EPSG:4326", dem.crs))
-    rows, cols = dem.heights_m.shape
     B = max(1, int(4 * res_m / dem_px_m))          # DEM pixels per block side
     S = min(8, max(1, int(round(dem_px_m / (4 * res_m)))))   # cells per DEM pixel side
-    a0 = int(np.clip(np.floor(dr.min()) - B, 0, rows - 1))
-    a1 = int(np.clip(np.ceil(dr.max()) + B + 1, 1, rows))
-    b0 = int(np.clip(np.floor(dc.min()) - B, 0, cols - 1))
-    b1 = int(np.clip(np.ceil(dc.max()) + B + 1, 1, cols))
+    a0, a1, b0, b1 = _dem_window(dem, *_corners_lonlat(grid, tile, margins), B)
     h = dem.heights_m[a0:a1, b0:b1]
     nr, nc = (h.shape[0] - 1) // B, (h.shape[1] - 1) // B
     if nr < 1 or nc < 1 or not np.isfinite(h).any():
@@ -893,9 +901,9 @@ def _dem_reach(model, dem, grid, tile, margins):
     a0n = d0 @ vhat
     w0 = d0 - np.outer(a0n, vhat)
     wn = nrm - np.outer(na, vhat)
-    q = np.concatenate([a0n[:, None], na[:, None], w0, wn, gr[:, None] - 0.5,
-                        gc[:, None] - 0.5], axis=1).reshape(nr + 1, nc + 1, 10)
-    hn = h[::B, ::B] if S > 1 else np.zeros((1, 1))
+    q = np.concatenate([a0n[None], na[None], w0.T, wn.T, gr[None] - 0.5,
+                        gc[None] - 0.5]).reshape(10, nr + 1, nc + 1)
+    hn = (h[::B, ::B] if S > 1 else np.zeros((1, 1)))[None]
     spans = raster_kernels.cell_spans(np.ascontiguousarray(q), np.ascontiguousarray(hn),
                                       np.ascontiguousarray(clo), np.ascontiguousarray(chi),
                                       S, float(dem.geoid_offset_m))

@@ -176,27 +176,28 @@ def layover_shadow(dem, ox, oy, res, px, py, hp, s_enu, ux, uy, tan_el, hmax, st
 def cell_spans(q, hn, clo, chi, S, offset):
     """Per cell of a grid for :func:`sargeo.radiometry._dem_reach`: (a min, a max, rho min,
     rho max, output row, output column of its centre), NaN for a cell without heights. ``q``
-    (NR + 1, NC + 1, 10) holds at the corner nodes of blocks a0, na, w0 (3), wn (3), row,
+    (10, NR + 1, NC + 1) holds at the corner nodes of blocks a0, na, w0 (3), wn (3), row,
     column, a block's heights between ``clo`` and ``chi`` (NR, NC); with S > 1 each block
     (a DEM pixel) is cut in S x S cells whose heights lie between the bilinear heights at
-    their corners (``hn`` the node heights). a = a0 + h na, rho = |w0 + h wn| at a corner,
-    everything else bilinear between the block's nodes."""
+    their corners (``hn`` (1, NR + 1, NC + 1) the node heights). a = a0 + h na,
+    rho = |w0 + h wn| at a corner, everything else bilinear between the block's nodes."""
     NR, NC = clo.shape
     # the values at every cell corner, bilinear within the blocks
     sub = np.empty((NR * S + 1, NC * S + 1, 10))
     hs = np.empty((NR * S + 1, NC * S + 1))
+    v = np.empty(10)
+    v1 = np.empty(1)
     for ri in range(NR * S + 1):
         i = min(ri // S, NR - 1)
         y = (ri - i * S) / S
         for rj in range(NC * S + 1):
             j = min(rj // S, NC - 1)
             x = (rj - j * S) / S
-            for L in range(10):
-                sub[ri, rj, L] = ((1 - y) * ((1 - x) * q[i, j, L] + x * q[i, j + 1, L])
-                                + y * ((1 - x) * q[i + 1, j, L] + x * q[i + 1, j + 1, L]))
+            node_values(q, i, y, j, x, v)
+            sub[ri, rj, :] = v
             if S > 1:
-                hs[ri, rj] = ((1 - y) * ((1 - x) * hn[i, j] + x * hn[i, j + 1])
-                            + y * ((1 - x) * hn[i + 1, j] + x * hn[i + 1, j + 1]))
+                node_values(hn, i, y, j, x, v1)
+                hs[ri, rj] = v1[0]
     out = np.full((NR * NC * S * S, 6), np.nan)
     n = 0
     for ri in range(NR * S):
