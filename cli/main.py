@@ -166,6 +166,13 @@ def _caused_by_interrupt(exc) -> bool:
     return False
 
 
+def _lost_interrupt() -> bool:
+    """A Ctrl-C came but its KeyboardInterrupt did not reach here: a compiled kernel or a
+    finaliser swallowed it (recorded by the handler, or reported as unraisable)."""
+    from sargeo.errors import interrupted
+    return interrupted() or any(isinstance(e, KeyboardInterrupt) for e in _UNRAISED)
+
+
 def _interrupted(process: bool) -> int:
     """``sargeo: interrupted``, exit 130. As the process's entry point, a further SIGINT (a
     second Ctrl-C while Python shuts down) is blocked, so that the exit status stays 130."""
@@ -180,9 +187,28 @@ def _interrupted(process: bool) -> int:
     return 130
 
 
+def _on_sigint(signum, frame):
+    """Python's own Ctrl-C (KeyboardInterrupt), recorded first: a kernel or finaliser that
+    swallows the exception does not swallow the record (sargeo.errors.note_interrupt)."""
+    from sargeo.errors import note_interrupt
+    note_interrupt()
+    raise KeyboardInterrupt
+
+
+def _install_sigint_handler() -> None:
+    import signal
+    try:
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            signal.signal(signal.SIGINT, _on_sigint)
+    except (ValueError, OSError):    # not the main thread
+        pass
+
+
 def main(argv=None) -> int:
     process = argv is None          # the command itself, not a call from Python
     try:
+        if process:
+            _install_sigint_handler()
         return _main(argv)
     except KeyboardInterrupt:       # before or after the command's own handling
         return _interrupted(process)
@@ -223,14 +249,21 @@ def _main(argv=None) -> int:
     import warnings
     hook = sys.unraisablehook
     _UNRAISED.clear()
+    from sargeo.errors import clear_interrupt
+    clear_interrupt()
     try:
         with warnings.catch_warnings():
             # library warnings (rasterio, numpy, dask) are debug lines, not stray output
             # that breaks the one-line contract: -v shows them
             warnings.showwarning = _log_warning
             sys.unraisablehook = _log_unraisable
-            return int(args._run(args) or 0)
+            code = int(args._run(args) or 0)
+        if _lost_interrupt():
+            return _interrupted(process)
+        return code
     except SargeoError as exc:
+        if _lost_interrupt():
+            return _interrupted(process)
         if args.debug:
             raise
         print(f"sargeo: error: {exc}", file=sys.stderr)
@@ -238,8 +271,7 @@ def _main(argv=None) -> int:
     except KeyboardInterrupt:
         return _interrupted(process)
     except Exception as exc:  # noqa: BLE001 - the one place that turns bugs into one line
-        if _caused_by_interrupt(exc) or any(isinstance(e, KeyboardInterrupt)
-                                            for e in _UNRAISED):
+        if _caused_by_interrupt(exc) or _lost_interrupt():
             return _interrupted(process)
         if args.debug:
             raise

@@ -108,6 +108,8 @@ def _write_atomically(out, write):
     os.chmod(tmp, 0o777 & ~umask)
     try:
         write(tmp)
+        from sargeo.errors import raise_if_interrupted
+        raise_if_interrupted()       # a Ctrl-C swallowed on the way still commits nothing
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=parent))
             old.rmdir()

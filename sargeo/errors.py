@@ -6,6 +6,8 @@ or an argument), the field and what was expected, so the CLI can print it as one
 
 from __future__ import annotations
 
+import threading
+
 
 class SargeoError(Exception):
     """Base class of every error sargeo raises on purpose."""
@@ -35,3 +37,33 @@ class InputError(SargeoError, ValueError):
 class SolverError(SargeoError):
     """A numerical problem that cannot be solved as posed (rank deficiency, divergence)."""
 
+
+
+# -- Ctrl-C that must not be lost -----------------------------------------------------------
+_INTERRUPTED = threading.Event()
+
+
+def note_interrupt() -> None:
+    """Record a Ctrl-C (the CLI's SIGINT handler calls this before it raises
+    KeyboardInterrupt): a compiled kernel or a finaliser that swallows the KeyboardInterrupt
+    cannot swallow the record, and :func:`raise_if_interrupted` raises it again where an output
+    would be committed."""
+    _INTERRUPTED.set()
+
+
+def interrupted() -> bool:
+    """Whether a Ctrl-C was recorded in this process."""
+    return _INTERRUPTED.is_set()
+
+
+def raise_if_interrupted() -> None:
+    """KeyboardInterrupt if a Ctrl-C was recorded: called before an output is renamed into
+    place, so that an interrupted run commits nothing even when the KeyboardInterrupt itself
+    was lost on the way."""
+    if _INTERRUPTED.is_set():
+        raise KeyboardInterrupt
+
+
+def clear_interrupt() -> None:
+    """Forget a recorded Ctrl-C (a new command run in the same process, tests)."""
+    _INTERRUPTED.clear()

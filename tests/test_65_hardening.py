@@ -318,3 +318,54 @@ def test_quicklook_has_alpha_and_the_dem_tag_identifies_the_file(tmp_path, capsy
     assert str((S / "dem.tif").resolve()) in tag and "sha256" in tag
     import hashlib
     assert hashlib.sha256((S / "dem.tif").read_bytes()).hexdigest() in tag
+
+
+# A Ctrl-C whose KeyboardInterrupt is swallowed on the way (a compiled kernel that checks
+# signals and returns, a finaliser) must still end the command as interrupted, with nothing
+# committed: the loop of issue 20 saw `simulate --images` finish with exit 0 after a SIGINT.
+_SWALLOWING_SIMULATE = r"""
+import os, signal, sys
+import sargeo.simulate as sim
+from sargeo_cli.main import main
+write = sim.write_block
+
+def write_block(block, folder, images=None):
+    try:
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(1000):          # the handler runs at the next bytecode boundary
+            pass
+    except KeyboardInterrupt:
+        pass                           # swallowed, as a kernel or finaliser may
+    return write(block, folder, images)
+
+sim.write_block = write_block
+sys.argv = ["sargeo", "simulate", "pair", "--out", sys.argv[1]]
+sys.exit(main())
+"""
+
+
+def test_a_swallowed_ctrl_c_still_interrupts_and_commits_nothing(tmp_path):
+    d = tmp_path / "blk"
+    p = subprocess.run([sys.executable, "-c", _SWALLOWING_SIMULATE, str(d)],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 130, p.stderr[-2000:]
+    assert p.stderr.strip().splitlines()[-1] == "sargeo: interrupted", p.stderr[-2000:]
+    assert "Traceback" not in p.stderr
+    assert not d.exists() and not list(tmp_path.iterdir())
+
+
+def test_atomic_output_is_not_committed_after_a_recorded_interrupt(tmp_path):
+    from sargeo import errors
+    from sargeo.io.atomic import atomic_path
+    out = tmp_path / "a.txt"
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with atomic_path(out) as tmp:
+                tmp.write_text("complete-looking")
+                errors.note_interrupt()        # the KeyboardInterrupt itself was lost
+    finally:
+        errors.clear_interrupt()
+    assert not out.exists() and not list(tmp_path.iterdir())
+    with atomic_path(out) as tmp:              # and once cleared, outputs commit again
+        tmp.write_text("ok")
+    assert out.read_text() == "ok"

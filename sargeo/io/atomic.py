@@ -9,6 +9,8 @@ import socket
 import tempfile
 from pathlib import Path
 
+from ..errors import raise_if_interrupted
+
 
 def temp_prefix(name: str) -> str:
     """The prefix of the temporaries this process makes for the output ``name``: it names
@@ -69,6 +71,7 @@ def atomic_path(path, suffix: str = ""):
     os.chmod(tmp, 0o666 & ~umask)
     try:
         yield Path(tmp)
+        raise_if_interrupted()
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
