@@ -69,12 +69,15 @@ def run(args) -> int:
     from sargeo.io.points_csv import read_ground_points, read_measurements
     from sargeo.problem import adjustment_report, build_problem, summary_table
 
-    from .common import check_distinct_paths, check_output_file, input_paths
+    from .common import (check_distinct_paths, check_output_file, check_output_names,
+                         input_paths)
     crs = parse_crs(args.crs)
     files = scene_files(args.scenes)
     outputs = [("--" + f.replace("_", "-"), getattr(args, f, None))
                for f in ("out", "report", "points_out", "plot")]
     check_distinct_paths(input_paths(args, files), outputs)
+    check_output_names([(flag, path, kind) for (flag, path), kind in
+                        zip(outputs, ("json", "json", "csv", "png"))])
     for flag, path in outputs:
         if path:
             check_output_file(path, flag)

@@ -338,6 +338,46 @@ def check_output_file(path, what="--out"):
     check_writable_folder(parent, what, path)
 
 
+#: what each kind of output is written as: extensions, and the format named in the refusal
+OUTPUT_FORMATS = {"json": ((".json",), "a JSON file"), "csv": ((".csv",), "a CSV table"),
+                  "png": ((".png",), "a PNG image"),
+                  "tif": ((".tif", ".tiff"), "a GeoTIFF (COG)")}
+
+
+def check_output_names(outputs):
+    """InputError, before any work, for an output whose name ends with another format's
+    extension than the one written (PNG bytes under dem.tif, JSON under r.csv).
+
+    ``outputs`` are (flag, path, kind) triples, ``kind`` a key of :data:`OUTPUT_FORMATS`;
+    ``path`` None is skipped, and so is an existing folder (the output checks name it)."""
+    from sargeo.errors import InputError
+    for flag, path, kind in outputs:
+        if path is None or Path(path).is_dir():
+            continue
+        exts, what = OUTPUT_FORMATS[kind]
+        if Path(path).suffix.lower() not in exts:
+            raise InputError(path, flag, f"a name ending {' or '.join(exts)} ({what} is "
+                             "written)", got=Path(path).suffix or "no extension")
+
+
+#: file extensions that make a name a file, not a folder (--out-dir, simulate --out)
+FILE_EXTENSIONS = (".tif", ".tiff", ".vrt", ".png", ".jpg", ".jpeg", ".json", ".csv",
+                   ".xml", ".txt", ".h5", ".hdf5", ".nc", ".nitf", ".ntf", ".zip")
+
+
+def check_output_folder_name(path, flag):
+    """InputError for a new output folder named like a file (``--out-dir x.tif``): a name
+    with a file extension of :data:`FILE_EXTENSIONS` that is not an existing folder, or an
+    existing file."""
+    from sargeo.errors import InputError
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise InputError(path, flag, "a folder (it is a file)")
+    if not p.is_dir() and p.suffix.lower() in FILE_EXTENSIONS:
+        raise InputError(path, flag, "a folder name (files are written into it), not a file "
+                         "name", got=f"a name ending {p.suffix}")
+
+
 def _same_file_key(path):
     """What identifies a path on disk: its resolved location (symlinks followed, also when
     the file does not exist yet) and, for an existing file, its device and inode (hard

@@ -117,10 +117,13 @@ def run(args) -> int:
         v = getattr(args, name)
         if v is not None:
             _positive("--" + name.replace("_", "-"), v)
-    from .common import check_distinct_paths, check_output_file, input_paths, raster_inputs
+    from .common import (check_distinct_paths, check_output_file, check_output_names,
+                         input_paths, raster_inputs)
     files = scene_files(args.scenes)
     outputs = [("--" + f, getattr(args, f, None)) for f in ("out", "report", "plot")]
     check_distinct_paths(input_paths(args, files), outputs)
+    check_output_names([(flag, path, kind) for (flag, path), kind in
+                        zip(outputs, ("csv", "json", "png"))])
     for flag, path in outputs:
         if path:
             check_output_file(path, flag)

@@ -55,10 +55,13 @@ def run(args) -> int:
     for m in models:
         if m not in MODELS:
             raise InputError("--models", "model", "ids among " + ", ".join(MODELS), got=m)
-    from .common import check_distinct_paths, check_output_file, input_paths
+    from .common import (check_distinct_paths, check_output_file, check_output_names,
+                         input_paths)
     crs = parse_crs(args.crs)
     check_distinct_paths(input_paths(args, [args.scene]),
                          [("--json", args.json), ("--orientation-out", args.orientation_out)])
+    check_output_names([("--json", args.json, "json"),
+                        ("--orientation-out", args.orientation_out, "json")])
     check_output_file(args.json, "--json")
     if args.orientation_out:
         check_output_file(args.orientation_out, "--orientation-out")

@@ -43,7 +43,8 @@ def run(args) -> int:
     from sargeo.sensors import STATUS_TEXT, make_model
 
     from .common import (IMAGE_DECIMALS, check_distinct_paths, check_orientation_covers,
-                         check_output_file, coordinate_decimals, input_paths, likely_cause)
+                         check_output_file, check_output_names, coordinate_decimals,
+                         input_paths, likely_cause)
     crs = parse_crs(args.crs)
     if args.to == "image":
         for flag, v in (("--height", args.height), ("--dem", args.dem),
@@ -53,6 +54,7 @@ def run(args) -> int:
                 raise InputError(flag, "--to image", "--to ground with it (ground points "
                                  "carry their own heights)")
     check_distinct_paths(input_paths(args, [args.scene]), [("--out", args.out)])
+    check_output_names([("--out", args.out, "csv")])
     check_output_file(args.out)
     scene = load_scene(args.scene)
     orientation = load_orientation(args.orientation)

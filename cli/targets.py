@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .common import (add_crs_arg, add_model_args, check_distinct_paths, check_orientation_covers,
-                     check_output_file, input_paths,
+                     check_output_file, check_output_names, input_paths,
                      load_orientation, load_scene, log, non_negative_float, positive_int)
 
 COLUMNS = ["id", "line", "column", "line_predicted", "column_predicted", "d_line", "d_column",
@@ -117,11 +117,9 @@ def run(args) -> int:
         raise InputError("--upsample", "value", "an integer from 2 to 256", got=args.upsample)
     outputs = [("--" + flag.replace("_", "-"), getattr(args, flag))
                for flag in ("out", "measurements_out", "points_out", "plot")]
+    check_output_names([(what, path, "png" if what == "--plot" else "csv")
+                        for what, path in outputs])
     for what, path in outputs:
-        want = ".png" if what == "--plot" else ".csv"
-        if path and Path(path).suffix.lower() != want:
-            raise InputError(what, "file name", f"a name ending {want} (that is what is "
-                             "written)", got=Path(path).suffix or "no extension")
         if path:
             check_output_file(path, what)
     check_distinct_paths(input_paths(args, [args.scene]), outputs)

@@ -1,0 +1,80 @@
+"""Layer 6d: a third new user's trial (issue 20, on a fresh clone). Output names that say
+another format, absurd numbers, folders that hold other sargeo outputs, control points
+without measurements and failed runs: exit 2 with one line before any work, or nothing
+written."""
+
+import json
+import shutil
+import warnings
+
+import numpy as np
+import pytest
+
+from sargeo_cli.main import main
+
+from .conftest import ROOT, SHARED_FIXTURES
+
+SAMPLE = ROOT / "sample_data"
+S = SAMPLE / "ortho"
+ORTHO = ["ortho", S / "scene.json", "--dem", S / "dem.tif", "--orientation",
+         S / "orientation.json"]
+NISAR = SHARED_FIXTURES / "nisar"
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def one_error(code, err, expect, want=2):
+    assert code == want, err
+    errs = [ln for ln in err.strip().splitlines() if ": error:" in ln]
+    assert len(errs) == 1 and expect in errs[0], err
+    assert "Traceback" not in err and "internal error" not in err
+    return errs[0]
+
+
+def _files(folder):
+    return sorted(p for p in folder.rglob("*"))
+
+
+# 1. an output whose name says another format than the one written
+def test_output_names_of_another_format_are_refused_by_every_command(tmp_path, capsys):
+    o = tmp_path / "o"
+    o.mkdir()
+    dem = o / "dem.tif"                  # an existing file that a wrong --plot would replace
+    shutil.copy(S / "dem.tif", dem)
+    keep = dem.read_bytes()
+    sc, gcps, meas = SAMPLE / "scene.json", SAMPLE / "gcps.csv", SAMPLE / "measurements.csv"
+    adjust = ["adjust", sc, "--measurements", meas, "--points", gcps, "--control",
+              "P01,P02,P03"]
+    good = {"--out": o / "o.json", "--report": o / "r.json", "--points-out": o / "p.csv"}
+    cases = []
+    for flag, bad in (("--plot", dem), ("--report", o / "r.csv"), ("--out", o / "o.txt"),
+                      ("--points-out", o / "p.json")):
+        outs = {**good, flag: bad}
+        cases.append(([*adjust, *[a for kv in outs.items() for a in kv]], flag, ".png"
+                      if flag == "--plot" else ".csv" if flag == "--points-out" else ".json"))
+    cases += [
+        (["project", sc, "--to", "image", "--points", gcps, "--out", o / "i.json"], "--out",
+         ".csv"),
+        (["orient", sc, "--points", gcps, "--measurements", meas, "--json", o / "r.csv"],
+         "--json", ".json"),
+        (["orient", sc, "--points", gcps, "--measurements", meas, "--json", o / "r.json",
+          "--resect", "--orientation-out", o / "x.csv"], "--orientation-out", ".json"),
+        (["match", S / "scene.json", sc, "--dem", S / "dem.tif", "--out", o / "t.json"],
+         "--out", ".csv"),
+        (["match", S / "scene.json", sc, "--dem", S / "dem.tif", "--out", o / "t.csv",
+          "--report", o / "r.csv"], "--report", ".json"),
+        (["match", S / "scene.json", sc, "--dem", S / "dem.tif", "--out", o / "t.csv",
+          "--plot", o / "p.tif"], "--plot", ".png"),
+        (["targets", NISAR / "REE_RSLC_out17.h5", "--points", NISAR / "REE_CR_INFO_out17.csv",
+          "--out", o / "t.json"], "--out", ".csv"),
+    ]
+    for argv, flag, want in cases:
+        code, _, err = run(capsys, *argv)
+        line = one_error(code, err, flag)
+        assert f"a name ending {want}" in line, line
+    assert dem.read_bytes() == keep
+    assert _files(o) == [dem], "nothing written"
