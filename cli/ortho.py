@@ -138,14 +138,11 @@ def _refuse_options_that_do_not_apply(args):
     elif args.quicklook is not None and args.mosaic is None:
         raise InputError("--quicklook", "output", "--out ORTHO.tif or --mosaic MOSAIC.tif with "
                          "it (the quick look is of the single ortho or of the mosaic)")
-    for flag, path, exts, what in (("--out", args.out, (".tif", ".tiff"), "a GeoTIFF (COG)"),
-                                   ("--mosaic", args.mosaic, (".tif", ".tiff"),
-                                    "a GeoTIFF (COG)"),
-                                   ("--quicklook", args.quicklook, (".png",), "a PNG")):
-        if path is not None and not Path(path).is_dir() and \
-                Path(path).suffix.lower() not in exts:     # (a folder is named below)
-            raise InputError(path, flag, f"a name ending {' or '.join(exts)} ({what} is "
-                             "written)", got=Path(path).suffix or "no extension")
+    from .common import check_output_folder_name, check_output_names
+    check_output_names([("--out", args.out, "tif"), ("--mosaic", args.mosaic, "tif"),
+                        ("--quicklook", args.quicklook, "png")])
+    if args.out_dir is not None:
+        check_output_folder_name(args.out_dir, "--out-dir")
 
 
 def _check_map_crs(text):

@@ -57,7 +57,8 @@ def run(args) -> int:
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not args.overwrite:
         raise InputError(args.out, "--out", "a new or empty folder (or --overwrite)",
                          got="a file" if not out.is_dir() else "a folder with files")
-    from .common import check_writable_folder
+    from .common import check_output_folder_name, check_writable_folder
+    check_output_folder_name(args.out, "--out")
     check_writable_folder(out.parent if str(out.parent) else Path("."), "--out", args.out)
     kw = {"error_model": args.error_model}
     if args.blunders is not None:

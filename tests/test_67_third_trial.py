@@ -78,3 +78,25 @@ def test_output_names_of_another_format_are_refused_by_every_command(tmp_path, c
         assert f"a name ending {want}" in line, line
     assert dem.read_bytes() == keep
     assert _files(o) == [dem], "nothing written"
+
+
+# 9. an --out-dir (or a simulated block's --out) named like a file
+def test_an_output_folder_named_like_a_file_is_refused(tmp_path, capsys):
+    for argv, flag in (([*ORTHO, "--out-dir", tmp_path / "x.tif"], "--out-dir"),
+                       ([*ORTHO, "--out-dir", tmp_path / "m.png", "--mosaic",
+                         tmp_path / "m.tif"], "--out-dir"),
+                       (["simulate", "pair", "--out", tmp_path / "b.json"], "--out")):
+        code, _, err = run(capsys, *argv)
+        line = one_error(code, err, flag)
+        assert "a folder name" in line, line
+    f = tmp_path / "afile"
+    f.write_text("x")
+    code, _, err = run(capsys, *ORTHO, "--out-dir", f)
+    one_error(code, err, "a folder (it is a file)")
+    assert _files(tmp_path) == [f]
+    # a folder that exists keeps working whatever its name
+    d = tmp_path / "old.tif"
+    d.mkdir()
+    code, _, err = run(capsys, *ORTHO, "--out-dir", d, "--resolution", "8", "-q")
+    assert code == 0, err
+    assert (d / "S-01.tif").is_file()
