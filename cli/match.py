@@ -30,7 +30,9 @@ def add_arguments(p):
     add_dem_args(p, what="the scenes need")
     p.add_argument("--out", required=True, help="measurements CSV for sargeo adjust")
     p.add_argument("--spacing", type=positive_float, default=150.0,
-                   help="candidate grid spacing on the ground (m, default 150)")
+                   help="candidate grid spacing on the ground (m, default 150; at least "
+                        "what keeps the grid over the block to 1,000,000 nodes: the refusal "
+                        "names it)")
     p.add_argument("--points", help="known points CSV (id,x,y,z...) to measure as well")
     p.add_argument("--reference-measurements",
                    help="measurements CSV: the first row of a known point is its reference "
@@ -53,6 +55,23 @@ def _positive(name, v):
     from sargeo.errors import InputError
     if not (v > 0 and math.isfinite(v)):
         raise InputError(name, "value", "a positive number", got=v)
+
+
+def _check_spacing(spacing, views, dem):
+    """InputError, before any matching, for a --spacing whose candidate grid over the block
+    would have more than :data:`sargeo.match.MAX_GRID_NODES` nodes (a MemoryError, or days
+    of work, otherwise)."""
+    from sargeo.errors import InputError
+    from sargeo.match import MAX_GRID_NODES, grid_extent, grid_nodes
+    if grid_nodes(views, dem, spacing) <= MAX_GRID_NODES:
+        return
+    w, h = grid_extent(views, dem)
+    least = max(math.sqrt(w * h / MAX_GRID_NODES), max(w, h) / MAX_GRID_NODES, 1e-6)
+    while grid_nodes(views, dem, least) > MAX_GRID_NODES:
+        least *= 1.01
+    raise InputError("--spacing", "value", f"a spacing of at least {least:.3g} m for this "
+                     f"block ({w / 1e3:.3g} x {h / 1e3:.3g} km: at most "
+                     f"{MAX_GRID_NODES:,} candidate grid nodes)", got=spacing)
 
 
 def _views(files, scenes, args, dem):
@@ -144,6 +163,7 @@ def run(args) -> int:
     if len(views) < 2:
         raise InputError("SCENES", "raster", "at least two scenes with images on the DEM",
                          got=len(views))
+    _check_spacing(args.spacing, views, dem)
     kw = dict(spacing_m=args.spacing, pos_sigma_m=args.pos_sigma_m,
               range_sigma_m=args.range_sigma_m, seed=args.seed)
     if args.template_m is not None:

@@ -100,3 +100,27 @@ def test_an_output_folder_named_like_a_file_is_refused(tmp_path, capsys):
     code, _, err = run(capsys, *ORTHO, "--out-dir", d, "--resolution", "8", "-q")
     assert code == 0, err
     assert (d / "S-01.tif").is_file()
+
+
+@pytest.fixture(scope="module")
+def pair(tmp_path_factory):
+    """The README's simulated pair with its images."""
+    d = tmp_path_factory.mktemp("pair") / "pair"
+    assert main(["-q", "simulate", "pair", "--out", str(d), "--images"]) == 0
+    return d
+
+
+# 2. a --spacing that would make more candidates than fit
+def test_a_match_spacing_that_makes_too_many_candidates_is_refused(pair, tmp_path, capsys):
+    import re
+    for spacing in ("1e-9", "0.1"):
+        code, _, err = run(capsys, "match", pair / "scenes", "--dem", pair / "dem.tif", "--out",
+                           tmp_path / "t.csv", "--spacing", spacing)
+        line = one_error(code, err, "--spacing")
+        assert "1,000,000 candidate grid nodes" in line, line
+        least = float(re.search(r"at least ([\d.e+-]+) m", line).group(1))
+        w, h = (float(v) * 1e3 for v in re.search(r"\(([\d.]+) x ([\d.]+) km", line).groups())
+        # the pair overlaps on some 0.5 x 0.7 km: a 1e6-node grid there is about 0.6 m
+        assert 0.3e3 < w < 1e3 and 0.3e3 < h < 1e3, line
+        assert 0.99 < least / np.sqrt(w * h / 1e6) < 1.1, line
+    assert not list(tmp_path.iterdir()), "nothing written"

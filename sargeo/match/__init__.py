@@ -28,7 +28,8 @@ from __future__ import annotations
 
 from ..io.image import ImageSource  # noqa: F401
 from .block import BlockMatch, geometric_inliers, match_block, match_scenes  # noqa: F401
-from .candidates import Candidates, grid_candidates, known_candidates  # noqa: F401
+from .candidates import (MAX_GRID_NODES, Candidates, grid_candidates,  # noqa: F401
+                         grid_extent, grid_nodes, known_candidates)
 from .options import MatchOptions, View  # noqa: F401
 from .pair import PairMatch, match_one  # noqa: F401
 from .patch import Local, correlate, ortho_patch, patch_lut  # noqa: F401

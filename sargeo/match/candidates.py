@@ -66,10 +66,15 @@ def visibility(views: Sequence[View], ecef: np.ndarray, reach_m: float,
     return out
 
 
-def grid_candidates(views: Sequence[View], dem: Dem, spacing_m: float, reach_m: float,
-                    prefix: str = "M", min_incidence_deg: float = 15.0) -> Candidates:
-    """A regular grid (``spacing_m``, in the UTM zone of the block) over the views' footprints,
-    on the DEM, kept where at least two views see it."""
+#: the most nodes the candidate grid (at the spacing) may have over the block's extent: a
+#: million candidates take hours to match, and the overlap grid at a third of the spacing
+#: (:func:`sargeo.match.match_scenes`), nine times as many nodes, is projected into every
+#: view (some 100 bytes a node and view)
+MAX_GRID_NODES = 1_000_000
+
+
+def _block_extent(views: Sequence[View], dem: Dem):
+    """(UTM CRS, x, y): the views' footprints on the DEM in the UTM zone of the block."""
     from ..geocode import footprint
     from ..geodesy import transform_xy, utm_crs
     lons, lats = [], []
@@ -80,8 +85,44 @@ def grid_candidates(views: Sequence[View], dem: Dem, spacing_m: float, reach_m: 
     lon, lat = np.concatenate(lons), np.concatenate(lats)
     crs = utm_crs(float(np.mean(lon)), float(np.mean(lat)))
     x, y = transform_xy(lon, lat, "EPSG:4326", crs)
-    xs = np.arange(math.floor(x.min() / spacing_m), math.ceil(x.max() / spacing_m) + 1) * spacing_m
-    ys = np.arange(math.floor(y.min() / spacing_m), math.ceil(y.max() / spacing_m) + 1) * spacing_m
+    return crs, x, y
+
+
+def _axis(v: np.ndarray, spacing_m: float):
+    """(first, last) node index of a grid axis of ``spacing_m`` over the values ``v``."""
+    return math.floor(v.min() / spacing_m), math.ceil(v.max() / spacing_m)
+
+
+def grid_extent(views: Sequence[View], dem: Dem):
+    """(east, north) extent (m) of the block's footprints in the UTM zone of the block: what
+    a candidate grid covers (:func:`grid_nodes`)."""
+    _, x, y = _block_extent(views, dem)
+    return float(np.ptp(x)), float(np.ptp(y))
+
+
+def grid_nodes(views: Sequence[View], dem: Dem, spacing_m: float) -> int:
+    """The number of nodes of :func:`grid_candidates` at ``spacing_m``, counted without
+    building the grid (to refuse a spacing that would not fit in memory)."""
+    _, x, y = _block_extent(views, dem)
+    (x0, x1), (y0, y1) = _axis(x, spacing_m), _axis(y, spacing_m)
+    return (x1 - x0 + 1) * (y1 - y0 + 1)
+
+
+def grid_candidates(views: Sequence[View], dem: Dem, spacing_m: float, reach_m: float,
+                    prefix: str = "M", min_incidence_deg: float = 15.0) -> Candidates:
+    """A regular grid (``spacing_m``, in the UTM zone of the block) over the views' footprints,
+    on the DEM, kept where at least two views see it. A grid of more than
+    ten times :data:`MAX_GRID_NODES` nodes (that of the overlap grid, at a third of the
+    spacing, included) is a ValueError: check the spacing with :func:`grid_nodes` first."""
+    from ..geodesy import transform_xy
+    crs, x, y = _block_extent(views, dem)
+    (x0, x1), (y0, y1) = _axis(x, spacing_m), _axis(y, spacing_m)
+    if (x1 - x0 + 1) * (y1 - y0 + 1) > 10 * MAX_GRID_NODES:
+        raise ValueError(f"a grid of {spacing_m:g} m over the block has "
+                         f"{(x1 - x0 + 1) * (y1 - y0 + 1):.3g} nodes, more than "
+                         f"{10 * MAX_GRID_NODES:,}")
+    xs = np.arange(x0, x1 + 1) * spacing_m
+    ys = np.arange(y0, y1 + 1) * spacing_m
     gx, gy = [a.ravel() for a in np.meshgrid(xs, ys[::-1])]
     glon, glat = transform_xy(gx, gy, crs, "EPSG:4326")
     h = dem.sample_geodetic(glon, glat)
