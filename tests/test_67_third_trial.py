@@ -124,3 +124,31 @@ def test_a_match_spacing_that_makes_too_many_candidates_is_refused(pair, tmp_pat
         assert 0.3e3 < w < 1e3 and 0.3e3 < h < 1e3, line
         assert 0.99 < least / np.sqrt(w * h / 1e6) < 1.1, line
     assert not list(tmp_path.iterdir()), "nothing written"
+
+
+# 11. the SICD projection of points far off the image: NaN without floating-point warnings
+def test_sicd_projection_far_off_the_image_is_nan_without_warnings():
+    from sargeo.geodesy import parse_crs, to_ecef
+    from sargeo.io import read_scene
+    from sargeo.sensors.sicd import ground_to_image, image_to_ground
+    files = [p for p in sorted((SHARED_FIXTURES / "sicd").glob("*.sicd.xml"))][:1] + \
+        [SHARED_FIXTURES / "sicd" / "sicd_50x50.nitf"]
+    files = [f for f in files if f.exists()]
+    if not files:
+        pytest.skip("no SICD fixture")
+    lon, lat = np.meshgrid(np.linspace(-180, 180, 25), np.linspace(-85, 85, 17))
+    world = to_ecef(lon.ravel(), lat.ravel(), np.zeros(lon.size), parse_crs("EPSG:4979"))
+    for f in files:
+        geo = read_scene(f).sicd
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")          # overflow in multiply was printed
+            row, col, ok = ground_to_image(geo, world)
+            assert np.isnan(row[~ok]).all() and np.isnan(col[~ok]).all()
+            g = image_to_ground(geo, np.array([1e200, -1e300, 1e300]),
+                                np.array([1e200, 1e300, 0.0]), 0.0)
+            assert np.isnan(g).all()
+            # the scene reference point still maps to its pixel (to 1e-6 px)
+            r0, c0, ok0 = ground_to_image(geo, geo.scp[None])
+        assert ok0[0], f
+        want = geo.scp_pixel - np.array([geo.first_row, geo.first_col])
+        assert abs(r0[0] - want[0]) < 1e-6 and abs(c0[0] - want[1]) < 1e-6, f

@@ -28,10 +28,12 @@ _P = np.polynomial.polynomial
 # -- R/Rdot -> ground ------------------------------------------------------------------------
 def contour_on_plane(geo: SicdGeometry, arp, varp, r, rdot, gref, u_z):
     """The point of the R/Rdot contour on the plane through ``gref`` with upward unit
-    normal ``u_z`` (per point), on the look side; NaN where the contour misses it."""
-    arpz = np.einsum("ij,ij->i", arp - gref, u_z)
-    agpn = arp - arpz[:, None] * u_z
-    with np.errstate(invalid="ignore"):
+    normal ``u_z`` (per point), on the look side; NaN where the contour misses it, and for
+    inputs out of any physical range (the R/Rdot of a point far off the image overflow):
+    no floating-point warnings."""
+    with np.errstate(all="ignore"):
+        arpz = np.einsum("ij,ij->i", arp - gref, u_z)
+        agpn = arp - arpz[:, None] * u_z
         g = np.sqrt(r * r - arpz * arpz)
         vz = np.einsum("ij,ij->i", varp, u_z)
         vx_vec = varp - vz[:, None] * u_z
@@ -40,7 +42,9 @@ def contour_on_plane(geo: SicdGeometry, arp, varp, r, rdot, gref, u_z):
         u_y = np.cross(u_z, u_x)
         cos_a = (arpz * vz - r * rdot) / (g * vx)
         sin_a = geo.look * np.sqrt(1.0 - cos_a * cos_a)
-    return agpn + g[:, None] * (cos_a[:, None] * u_x + sin_a[:, None] * u_y)
+        p = agpn + g[:, None] * (cos_a[:, None] * u_x + sin_a[:, None] * u_y)
+    p[~np.isfinite(p).all(axis=-1)] = np.nan
+    return p
 
 
 def rrdot_to_hae(geo, arp, varp, r, rdot, hae, tol_m: float = 1e-6, maxiter: int = 12):
@@ -65,16 +69,18 @@ def rrdot_to_hae(geo, arp, varp, r, rdot, hae, tol_m: float = 1e-6, maxiter: int
 def image_to_ground(geo, row, col, hae):
     """(N, 3) ECF of file pixels (row, col) at ellipsoidal height ``hae`` (scalar or per
     point)."""
-    xr, yc = geo.image_coordinates(np.atleast_1d(row), np.atleast_1d(col))
-    _, arp, varp, r, rdot = geo.rrdot(xr, yc)
+    with np.errstate(all="ignore"):     # pixels far off the image: NaN, no warnings
+        xr, yc = geo.image_coordinates(np.atleast_1d(row), np.atleast_1d(col))
+        _, arp, varp, r, rdot = geo.rrdot(xr, yc)
     return rrdot_to_hae(geo, arp, varp, r, rdot, hae)
 
 
 def image_to_dem(geo, row, col, dem, tol_m: float = 1e-4, maxiter: int = 40):
     """(N, 3) ECF of file pixels on a :class:`sargeo.io.raster.Dem`: the height is taken
     from the DEM at the current point until it stops changing; NaN off the DEM."""
-    xr, yc = geo.image_coordinates(np.atleast_1d(row), np.atleast_1d(col))
-    _, arp, varp, r, rdot = geo.rrdot(xr, yc)
+    with np.errstate(all="ignore"):     # pixels far off the image: NaN, no warnings
+        xr, yc = geo.image_coordinates(np.atleast_1d(row), np.atleast_1d(col))
+        _, arp, varp, r, rdot = geo.rrdot(xr, yc)
     return rrdot_to_dem(geo, arp, varp, r, rdot, dem, tol_m, maxiter)
 
 
@@ -115,19 +121,22 @@ def ground_to_image(geo, ecef, tol_m: float = 1e-7, maxiter: int = 30):
     ip = s - (((s - geo.scp) @ u_ipn) * scale)[:, None] * u_spn
     done = np.zeros(n, bool)
     xr = yc = None
-    for _ in range(maxiter):
-        d = ip - geo.scp
-        xr, yc = (np.stack([d @ geo.u_row, d @ geo.u_col], axis=-1) @ m_inv.T).T
-        _, arp_p, varp_p, r, rdot = geo.rrdot(xr, yc)
-        back = contour_on_plane(geo, arp_p, varp_p, r, rdot, s, u_z)
-        ds = s - back
-        err = np.linalg.norm(ds, axis=-1)
-        done = err < tol_m
-        if done.all() or not np.isfinite(err).any():
-            break
-        step = ds - ((ds @ u_ipn) * scale)[:, None] * u_spn
-        ip = np.where(done[:, None], ip, ip + step)
-    row, col = geo.pixels(xr, yc)
+    # a point far off the image walks the image plane out of any physical range (its
+    # polynomials overflow): it ends as NaN, without floating-point warnings
+    with np.errstate(all="ignore"):
+        for _ in range(maxiter):
+            d = ip - geo.scp
+            xr, yc = (np.stack([d @ geo.u_row, d @ geo.u_col], axis=-1) @ m_inv.T).T
+            _, arp_p, varp_p, r, rdot = geo.rrdot(xr, yc)
+            back = contour_on_plane(geo, arp_p, varp_p, r, rdot, s, u_z)
+            ds = s - back
+            err = np.linalg.norm(ds, axis=-1)
+            done = err < tol_m
+            if done.all() or not np.isfinite(err).any():
+                break
+            step = ds - ((ds @ u_ipn) * scale)[:, None] * u_spn
+            ip = np.where(done[:, None], ip, ip + step)
+        row, col = geo.pixels(xr, yc)
     ok = done & np.isfinite(row) & np.isfinite(col)
     return np.where(ok, row, np.nan), np.where(ok, col, np.nan), ok
 
