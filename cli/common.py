@@ -67,23 +67,41 @@ def check_orientation_names(orientation, scenes, source):
 
 
 def scene_files(items):
-    """Scene files from arguments that are files or folders (their *.json and *.xml, and the
-    Sentinel-1 SAFE folders and zips in them); a product folder (RCM: ``metadata/``, a
-    Sentinel-1 SAFE) is one scene."""
-    from sargeo.io import rcm
+    """Scene files from arguments that are files or folders (the products among their *.json
+    and *.xml, and the Sentinel-1 SAFE folders and zips in them); a product folder (RCM:
+    ``metadata/``, a Sentinel-1 SAFE) is one scene. A folder's other files (sargeo's
+    orientations and reports beside the scenes, ...) are skipped with a log line; a folder
+    with no scene at all is an InputError naming what it holds."""
+    from sargeo.io import is_scene, rcm
     out = []
     for it in items:
         path = Path(it)
         if path.is_dir() and (rcm.is_product(path) or (path / "manifest.safe").is_file()):
             out.append(path)
         elif path.is_dir():
-            out += sorted(path.glob("*.json")) + sorted(path.glob("*.xml"))
-            out += sorted(p for p in path.iterdir() if p.is_dir() and
-                          (p / "manifest.safe").is_file())
-            out += sorted(p for p in path.glob("*.zip") if _is_safe(p))
+            listed = sorted(path.glob("*.json")) + sorted(path.glob("*.xml"))
+            found = [p for p in listed if is_scene(p)]
+            found += sorted(p for p in path.iterdir() if p.is_dir() and
+                            (p / "manifest.safe").is_file())
+            found += sorted(p for p in path.glob("*.zip") if _is_safe(p))
+            skipped = sorted(p for p in listed if p not in found)
+            if skipped and found:
+                log.info("%s: %d files that are not scenes skipped: %s", path, len(skipped),
+                         _listing(skipped))
+            if not found:
+                from sargeo.errors import InputError
+                raise InputError(path, "(folder)", "a folder of scene files (products "
+                                 "sargeo reads)", got="none" + (
+                                     f" (it holds {_listing(skipped, 3)})" if skipped else ""))
+            out += found
         else:
             out.append(path)
     return out
+
+
+def _listing(paths, n: int = 4) -> str:
+    names = [p.name for p in paths]
+    return ", ".join(names[:n]) + (f" and {len(names) - n} more" if len(names) > n else "")
 
 
 def _is_safe(path) -> bool:

@@ -8,7 +8,8 @@ mosaic.
 
 SCENE is a sargeo-scene/1 JSON, a Sentinel-1 annotation XML, a TerraSAR-X product XML, a
 SICD NITF, an RCM product folder, an ICEYE product XML or a Capella extended JSON, or a folder
-of them (its *.json and *.xml); the image is the scene's "raster"
+of them (the products among its *.json and *.xml: other files, such as sargeo's
+orientations and reports, are skipped); the image is the scene's "raster"
 (for a SICD NITF the file itself) unless --raster.
 DEM heights are in the vertical datum the DEM's CRS declares (EPSG:9707: EGM96, made
 ellipsoidal with sargeo's EGM96 grid), else taken as ellipsoidal (WGS84) with a warning; give

@@ -152,3 +152,39 @@ def test_sicd_projection_far_off_the_image_is_nan_without_warnings():
         assert ok0[0], f
         want = geo.scp_pixel - np.array([geo.first_row, geo.first_col])
         assert abs(r0[0] - want[0]) < 1e-6 and abs(c0[0] - want[1]) < 1e-6, f
+
+
+# 3. a folder of scenes that also holds sargeo's own outputs
+def test_a_scene_folder_counts_only_its_products(pair, tmp_path, capsys):
+    scenes = tmp_path / "scenes"
+    shutil.copytree(pair / "scenes", scenes)
+    ids = [ln.split(",")[0] for ln in (pair / "points.csv").read_text().splitlines()[1:5]]
+    argv = ["adjust", scenes, "--measurements", pair / "measurements.csv", "--points",
+            pair / "points.csv", "--control", ",".join(ids)]
+    outs = {"--out": scenes / "orientation.json", "--report": scenes / "report.json",
+            "--points-out": tmp_path / "adjusted.csv"}
+    code, _, err = run(capsys, *argv, *[a for kv in outs.items() for a in kv])
+    assert code == 0, err
+    (scenes / "ties.csv").write_text("point_id,scene_id,line,column\n")
+    (scenes / "notes.xml").write_text("<notes/>\n")
+    # the same command again, over a folder that now holds its outputs
+    o = tmp_path / "o"
+    code, _, err = run(capsys, "-v", *argv, "--out", o / "o.json", "--report", o / "r.json",
+                       "--points-out", o / "p.csv")
+    assert code == 0, err
+    skipped = next(ln for ln in err.splitlines() if "not scenes skipped" in ln)
+    assert "notes.xml, orientation.json, report.json" in skipped, skipped
+    rep = json.loads((o / "r.json").read_text())
+    first = json.loads((scenes / "report.json").read_text())
+    assert rep["redundancy"] == first["redundancy"]          # the same two scenes
+    assert json.loads((o / "o.json").read_text())["groups"].keys() == \
+        json.loads((scenes / "orientation.json").read_text())["groups"].keys()
+    # a folder of no scene at all is named with what it holds
+    other = tmp_path / "other"
+    other.mkdir()
+    shutil.copy(scenes / "report.json", other)
+    code, _, err = run(capsys, *argv[:1], other, *argv[2:], "--out", tmp_path / "x.json",
+                       "--report", tmp_path / "y.json", "--points-out", tmp_path / "z.csv")
+    line = one_error(code, err, str(other))
+    assert "folder of scene files" in line and "report.json" in line, line
+    assert not (tmp_path / "x.json").exists()

@@ -24,6 +24,21 @@ def _is_scene_json(p: Path) -> bool:
     return {"image", "trajectory"} <= set(data)
 
 
+def is_scene(path) -> bool:
+    """Whether :func:`read_scene` takes ``path`` as a product (by content, as it dispatches):
+    False for what a folder of scenes may also hold, such as sargeo's own orientations and
+    reports, or a Sentinel-1 calibration annotation."""
+    from . import capella, iceye, nisar, rcm, safe, sentinel1, sicd, terrasar
+    p = Path(path)
+    if safe.is_safe(p) or (p.is_dir() and rcm.is_product(p)):
+        return True
+    if not p.is_file():
+        return False
+    return any(test(p) for test in (nisar.is_product, rcm.is_product, sentinel1.is_annotation,
+                                    terrasar.is_product, iceye.is_product, capella.is_product,
+                                    sicd.is_sicd, _is_scene_json))
+
+
 def read_scene(path, propagation: bool = True, frequency=None, polarization=None,
                swath=None):
     """A scene from any product sargeo reads, recognised by content: a ``sargeo-scene/1``
