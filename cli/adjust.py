@@ -89,7 +89,8 @@ def run(args) -> int:
     meas = read_measurements(args.measurements)
     control = _control_ids(args)
     problem = build_problem(scenes, known, meas, control, crs, args.gcp_sigma_m, args.sigma_px,
-                            sources=(args.points, args.measurements, "--control"))
+                            sources=(args.points, args.measurements,
+                                     args.control_file or "--control"))
     from .common import priors_and_sources, priors_dict
     priors = priors_from(args, scenes)
     opts = AdjustmentOptions(model=args.model, self_calibration=args.self_calibration,

@@ -60,6 +60,15 @@ def build_problem(scenes: Sequence, ground, measurements, control: Sequence[str]
     mp = np.array([index[p] for p in measurements.point_ids], dtype=int)
     ms = np.array([scene_index[s] for s in measurements.scene_ids], dtype=int)
     counts = np.bincount(mp, minlength=n_p)
+    if len(control):
+        named = list(dict.fromkeys(control))
+        unmeasured = [c for c in named if counts[index[c]] == 0]
+        if len(unmeasured) == len(named):
+            raise InputError(ctrl_src, "id", f"control points measured in {meas_src}",
+                             got=f"none of the {len(named)} is measured ({_ids(named)})")
+        if unmeasured:
+            log.warning("%d of %d control points have no measurement in %s and are left "
+                        "out: %s", len(unmeasured), len(named), meas_src, _ids(unmeasured))
     once = ~ctrl & (counts == 1)
     if once.any():
         log.warning("%d points are measured in one scene only and cannot be intersected "
@@ -67,6 +76,10 @@ def build_problem(scenes: Sequence, ground, measurements, control: Sequence[str]
     sigma = np.where(np.isfinite(measurements.sigma_px), measurements.sigma_px, sigma_px)
     return BlockProblem(tuple(scenes), tuple(point_ids), known_ecef, sig, ctrl, mp, ms,
                         measurements.line, measurements.column, sigma)
+
+
+def _ids(ids, n: int = 8) -> str:
+    return ", ".join(ids[:n]) + (f" and {len(ids) - n} more" if len(ids) > n else "")
 
 
 def _enu_diff(a, b):

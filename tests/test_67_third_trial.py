@@ -188,3 +188,31 @@ def test_a_scene_folder_counts_only_its_products(pair, tmp_path, capsys):
     line = one_error(code, err, str(other))
     assert "folder of scene files" in line and "report.json" in line, line
     assert not (tmp_path / "x.json").exists()
+
+
+# 4. control points without a measurement
+def test_control_points_without_measurements_are_named(pair, tmp_path, capsys):
+    lines = (pair / "points.csv").read_text().splitlines()
+    header, rows = lines[0], lines[1:]
+    ids = [r.split(",")[0] for r in rows]
+    # two more known points that no scene measures
+    extra = [",".join([f"X{k}", *r.split(",")[1:]]) for k, r in enumerate(rows[:2])]
+    pts = tmp_path / "points.csv"
+    pts.write_text("\n".join([header, *rows, *extra]) + "\n")
+    o = tmp_path / "o"
+
+    def adjust(control):
+        return run(capsys, "adjust", pair / "scenes", "--measurements",
+                   pair / "measurements.csv", "--points", pts, "--control", control, "--out",
+                   o / "o.json", "--report", o / "r.json", "--points-out", o / "p.csv")
+    code, _, err = adjust(",".join(ids[:4] + ["X0", "X1"]))
+    assert code == 0, err
+    warn = [ln for ln in err.splitlines() if "control points have no measurement" in ln]
+    assert len(warn) == 1 and "2 of 6" in warn[0] and "X0, X1" in warn[0], err
+    rep = json.loads((o / "r.json").read_text())
+    assert rep["control"]["count"] == 4
+    shutil.rmtree(o)
+    code, _, err = adjust("X0,X1")
+    line = one_error(code, err, "--control")
+    assert "none of the 2 is measured" in line and "X0" in line, line
+    assert not o.exists(), "nothing written"
