@@ -339,6 +339,16 @@ finite_float = _number(float, lambda v: True, "a finite number")
 positive_int = _number(int, lambda v: v > 0, "a positive integer")
 non_negative_int = _number(int, lambda v: v >= 0, "an integer >= 0")
 
+#: the heights a point on the Earth's surface can have (m, ellipsoidal or orthometric): below
+#: the deepest ocean trench (-11 km) to above the highest summit (8.8 km)
+SURFACE_HEIGHT_M = (-12000.0, 10000.0)
+surface_height = _number(float, lambda v: SURFACE_HEIGHT_M[0] <= v <= SURFACE_HEIGHT_M[1],
+                         f"a height on the Earth's surface, {SURFACE_HEIGHT_M[0]:.0f} to "
+                         f"{SURFACE_HEIGHT_M[1]:.0f} m")
+#: a constant DEM offset (m): geoid undulations reach -106..+85 m; a local datum a few
+#: hundred metres more
+geoid_offset = _number(float, lambda v: abs(v) <= 1000.0, "an offset from -1000 to 1000 m")
+
 
 def check_output_file(path, what="--out"):
     """Fail fast (before any work) if ``path`` cannot be written: a folder, under a regular
@@ -580,9 +590,9 @@ def add_dem_args(p, required: bool = True, group=None, what: str = "the scenes n
                         "reads (GTX or GeoTIFF, e.g. EGM2008), applied per DEM pixel; 'none': "
                         "they are ellipsoidal. Default: the vertical datum the DEM's CRS "
                         "declares (EPSG:9707: EGM96), else ellipsoidal, with a warning")
-    g.add_argument("--geoid-offset-m", type=finite_float, default=0.0,
+    g.add_argument("--geoid-offset-m", type=geoid_offset, default=0.0,
                    help="a constant added to the DEM heights to make them ellipsoidal "
-                        "(default 0)")
+                        "(m, -1000 to 1000; default 0)")
 
 
 def dem_spec(args, bounds=None):

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import (add_crs_arg, add_dem_args, add_model_args, dem_spec, finite_float,
-                     load_orientation, load_scene, log)
+from .common import (add_crs_arg, add_dem_args, add_model_args, dem_spec, load_orientation,
+                     load_scene, log, surface_height)
 
 
 def add_arguments(p):
@@ -28,9 +28,10 @@ def add_arguments(p):
     p.add_argument("--points", required=True, help="input CSV")
     p.add_argument("--out", required=True, help="output CSV")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--height", type=finite_float,
-                   help="--to ground: the ellipsoidal height (m, WGS84) of the points; the "
-                        "output z is in the vertical datum of --crs")
+    g.add_argument("--height", type=surface_height,
+                   help="--to ground: the ellipsoidal height (m, WGS84) of the points, -12000 "
+                        "to 10000 (the Earth's surface); the output z is in the vertical "
+                        "datum of --crs")
     add_dem_args(p, required=False, group=g, what="the image needs")
     add_crs_arg(p)
     add_model_args(p)
@@ -69,18 +70,22 @@ def run(args) -> int:
         t_zd, _, r_line = model.image_times(proj.line, proj.column)
         t_axis = t_zd + scene.image.azimuth_shift_s
         r_axis = r_line + scene.image.range_delay_m
+        for code in np.unique(proj.status[~proj.valid]):
+            sel = proj.status == code
+            log.warning("%d of %d points have no image position (their rows are empty): %s: "
+                        "%s", np.sum(sel), len(pts.ids), STATUS_TEXT[int(code)],
+                        _ids(pts.ids, sel))
+        inside = proj.valid & scene.image.contains(proj.line, proj.column)
+        if np.sum(proj.valid & ~inside):
+            log.warning("%d points project outside the image extent: %s",
+                        np.sum(proj.valid & ~inside), _ids(pts.ids, proj.valid & ~inside))
+        if not proj.valid.any():       # nothing is written
+            log.error("no point has an image position%s; %s not written",
+                      likely_cause(pts.xyz, crs, model), args.out)
+            return 1
         write_csv(args.out, ["id", "line", "column", "azimuth_time", "slant_range_m"],
                   list(zip(pts.ids, proj.line, proj.column, scene.utc(t_axis), r_axis)),
                   {**IMAGE_DECIMALS, "slant_range_m": 4})
-        for code in np.unique(proj.status[~proj.valid]):
-            log.warning("%d of %d points have no image position: %s", np.sum(proj.status == code),
-                        len(pts.ids), STATUS_TEXT[int(code)])
-        inside = proj.valid & scene.image.contains(proj.line, proj.column)
-        if np.sum(proj.valid & ~inside):
-            log.warning("%d points project outside the image extent", np.sum(proj.valid & ~inside))
-        if not proj.valid.any():
-            log.error("no point has an image position%s", likely_cause(pts.xyz, crs, model))
-            return 1
         return 0
     if args.height is None and args.dem is None:
         raise InputError("--to ground", "--height/--dem", "one of --height H or --dem DEM")
@@ -94,14 +99,31 @@ def run(args) -> int:
     from sargeo.projection import image_to_ground
     sol = image_to_ground(model, meas.line, meas.column, height=args.height, dem=dem)
     x, y, z = from_ecef(sol.ecef, crs)
+    if np.sum(~sol.converged):
+        log.warning("%d of %d points have no ground solution (their rows are empty): %s",
+                    np.sum(~sol.converged), len(meas.point_ids),
+                    _ids(meas.point_ids, ~sol.converged))
+    if not sol.converged.any():        # nothing is written
+        log.error("no point has a ground solution: check that the lines and columns are of "
+                  "scene %s and that %s; %s not written", scene.id, _reach(scene, args),
+                  args.out)
+        return 1
     write_csv(args.out, ["id", "x", "y", "z"],
               [(i, a, b, c) for i, a, b, c in zip(meas.point_ids, x, y, z)],
               coordinate_decimals(crs))
-    if np.sum(~sol.converged):
-        log.warning("%d of %d points have no ground solution", np.sum(~sol.converged),
-                    len(meas.point_ids))
-    if not sol.converged.any():
-        log.error("no point has a ground solution: are the lines and columns of this scene, "
-                  "and does %s reach the ground?", "the DEM" if args.dem else "--height")
-        return 1
     return 0
+
+
+def _reach(scene, args) -> str:
+    """What the ranges must reach: the DEM, or --height below the sensor."""
+    if args.dem:
+        return "the DEM covers the image"
+    from sargeo.geodesy import geodetic
+    h = float(np.median(geodetic(np.asarray(scene.trajectory.positions_m, float))[:, 2]))
+    return (f"the sensor (at about {h:,.0f} m) sees the ground at --height {args.height:g} m")
+
+
+def _ids(ids, mask, n: int = 5) -> str:
+    """The first ``n`` ids where ``mask``: "P01, P07 and 3 more"."""
+    sel = [i for i, m in zip(ids, mask) if m]
+    return ", ".join(sel[:n]) + (f" and {len(sel) - n} more" if len(sel) > n else "")

@@ -216,3 +216,61 @@ def test_control_points_without_measurements_are_named(pair, tmp_path, capsys):
     line = one_error(code, err, "--control")
     assert "none of the 2 is measured" in line and "X0" in line, line
     assert not o.exists(), "nothing written"
+
+
+# 5. heights off the Earth's surface
+def test_project_heights_off_the_earth_are_refused(tmp_path, capsys):
+    for h in ("1e12", "-20000", "10001"):
+        code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "ground",
+                           "--points", SAMPLE / "measurements.csv", "--height", h, "--out",
+                           tmp_path / "g.csv")
+        line = one_error(code, err, "--height")
+        assert "-12000 to 10000 m" in line, line
+    code, _, err = run(capsys, *ORTHO, "--out", tmp_path / "x.tif", "--geoid-offset-m", "1e9")
+    one_error(code, err, "--geoid-offset-m")
+    assert not list(tmp_path.iterdir())
+    # the limits themselves are heights: the airborne sample (3 km) sees no ground at 9 km,
+    # and says so with the sensor's height
+    code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "ground", "--points",
+                       SAMPLE / "measurements.csv", "--height", "9000", "--out",
+                       tmp_path / "g.csv")
+    line = one_error(code, err, "no point has a ground solution", want=1)
+    assert "sensor (at about 3,000 m)" in line and "--height 9000 m" in line, line
+
+
+def _csv_rows(path):
+    import csv
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+# 10. a project run that fails writes nothing; one bad point does not sink the batch
+def test_project_that_fails_writes_nothing_and_bad_rows_are_named(tmp_path, capsys):
+    meas = _csv_rows(SAMPLE / "measurements.csv")
+    gcps = _csv_rows(SAMPLE / "gcps.csv")
+    out = tmp_path / "g.csv"
+    code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "ground", "--points",
+                       SAMPLE / "measurements.csv", "--height", "9000", "--out", out)
+    assert code == 1 and "not written" in err, err
+    swapped = tmp_path / "swapped.csv"
+    swapped.write_text("id,x,y,z\n" + "".join(f"{r['id']},{r['y']},{r['x']},{r['z']}\n"
+                                              for r in gcps))
+    code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "image", "--points",
+                       swapped, "--out", tmp_path / "i.csv")
+    line = one_error(code, err, "no point has an image position", want=1)
+    assert "swapped" in line, line
+    assert not list(tmp_path.glob("[gi].csv")), "nothing written"
+    # one point far off the image in a batch: its row is empty and named, the others hold
+    bad = tmp_path / "m.csv"
+    bad.write_text("point_id,scene_id,line,column,sigma_px\n" + "".join(
+        f"{r['point_id']},{r['scene_id']},{'-5e5' if k == 0 else r['line']},{r['column']},"
+        f"{r['sigma_px']}\n" for k, r in enumerate(meas)))
+    code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "ground", "--points",
+                       bad, "--height", "300", "--out", out)
+    assert code == 0, err
+    warn = next(ln for ln in err.splitlines() if "no ground solution" in ln)
+    assert f"1 of {len(meas)} points" in warn and warn.endswith(meas[0]["point_id"]), warn
+    rows = _csv_rows(out)
+    assert [r["id"] for r in rows] == [r["point_id"] for r in meas]
+    assert rows[0]["x"] == "" and all(r["x"] and abs(float(r["z"]) - 300) < 1e-3
+                                      for r in rows[1:])
