@@ -12,7 +12,9 @@ REFLECTORS.csv is sargeo's points CSV (id,x,y,z in --crs), a UAVSAR corner-refle
 NISAR one (several surveys per ID: the latest not after the acquisition; validity 0
 skipped). Complex images are analysed in |z|^2, detected ones in the square of their
 amplitude. A reflector outside the image, or too near its border for a chip, keeps its row
-with empty values (and a status); the command warns with a count. --measurements-out writes
+with empty values (and a status); the command warns with a count. When no reflector is
+measured nothing is written (exit 1), and when none falls inside the image the error names
+the likely cause (swapped longitude/latitude, another CRS). --measurements-out writes
 the measured peaks as image measurements and --points-out the reflectors' coordinates as
 ground points, so that `sargeo orient` and `sargeo adjust` take them as control.
 """
@@ -51,7 +53,7 @@ def add_arguments(p):
                    help="interpolation factor of the peak search and the cuts (default 32)")
     p.add_argument("--chip", type=chip_size, default=(64, 64), metavar="N|LxC",
                    help="chip size in pixels around the prediction: N x N, or L lines x C "
-                        "columns (default 64; at least 8)")
+                        "columns (default 64; 8 to 1024, and at most the image's size)")
     p.add_argument("--search-px", type=non_negative_float, default=None,
                    help="search the peak within this many pixels of the prediction "
                         "(default: a quarter of the chip's size in each direction)")
@@ -72,8 +74,13 @@ def add_arguments(p):
     add_model_args(p)
 
 
+#: chip sides (pixels): the band-limited interpolant of a chip costs its pixel count per
+#: sample, --upsample squared samples per pixel of the search
+CHIP_PX = (8, 1024)
+
+
 def chip_size(text):
-    """An argparse type: 'N' or 'LxC' pixels, each at least 8."""
+    """An argparse type: 'N' or 'LxC' pixels, each from 8 to 1024."""
     import argparse
     parts = text.lower().split("x")
     try:
@@ -82,9 +89,9 @@ def chip_size(text):
         vals = []
     if len(vals) == 1:
         vals = vals * 2
-    if len(vals) != 2 or min(vals) < 8:
-        raise argparse.ArgumentTypeError(f"expected N or LxC pixels, each at least 8, got "
-                                         f"{text!r}")
+    if len(vals) != 2 or min(vals) < CHIP_PX[0] or max(vals) > CHIP_PX[1]:
+        raise argparse.ArgumentTypeError(f"expected N or LxC pixels, each from {CHIP_PX[0]} "
+                                         f"to {CHIP_PX[1]}, got {text!r}")
     return tuple(vals)
 
 
@@ -125,6 +132,11 @@ def run(args) -> int:
     check_distinct_paths(input_paths(args, [args.scene]), outputs)
     listed = read_reflectors(args.points, crs)
     scene = load_scene(args.scene)
+    im = scene.image
+    if args.chip[0] > im.lines or args.chip[1] > im.columns:
+        raise InputError("--chip", "value", f"a chip inside the image of {args.scene} "
+                         f"({im.lines} lines x {im.columns} columns)",
+                         got=f"{args.chip[0]}x{args.chip[1]}")
     orientation = load_orientation(args.orientation)
     check_orientation_covers(orientation, [scene], args.orientation, args.allow_uncorrected)
     model = make_model(scene, args.model, orientation)
@@ -142,8 +154,10 @@ def run(args) -> int:
         log.info("plate motion moves the reflectors by up to %.4f m", float(shift.max()))
     res = measure(model, raster, refl.ids, ecef, chip=args.chip, factor=args.upsample,
                   search_px=args.search_px, sigma_floor_px=args.sigma_floor_px)
-    _write(args, scene, refl, ecef, res, crs)
-    return _report(args, res)
+    code = _report(args, res, ecef, model)
+    if code == 0:                  # a run that measured nothing writes nothing
+        _write(args, scene, refl, ecef, res, crs)
+    return code
 
 
 def measure(model, raster, ids, ecef, chip=64, factor: int = 32, search_px=None,
@@ -258,15 +272,26 @@ def _write(args, scene, refl, ecef, res, crs):
         targets_plot(args.plot, res, scene.id)
 
 
-def _report(args, res) -> int:
+def _report(args, res, ecef, model) -> int:
     status = np.array(res["status"], dtype=object)
     n = len(status)
     ok = status == "ok"
     for s in sorted(set(status[~ok])):
         log.warning("%d of %d reflectors not measured: %s", int(np.sum(status == s)), n, s)
+    if (status == "outside the image").all():
+        from sargeo.geodesy import from_ecef, parse_crs
+
+        from .common import likely_cause
+        geographic = parse_crs("EPSG:4979")
+        lonlat = np.stack(from_ecef(ecef, geographic), axis=1)
+        log.error("no reflector of %s falls inside the image of the scene%s; %s not written",
+                  args.points, likely_cause(lonlat, geographic, model) or " (check --crs)",
+                  args.out)
+        return 1
     if not ok.any():
-        log.error("no reflector was measured: are the reflectors in the image (check --crs "
-                  "and the columns), and the chip (--chip) small enough for its border?")
+        log.error("no reflector was measured: are the reflectors far enough inside the "
+                  "image for a --chip of %dx%d, and is there a peak in their chips? %s not "
+                  "written", args.chip[0], args.chip[1], args.out)
         return 1
     da, dr = res["azimuth_error_m"][ok], res["range_error_m"][ok]
     log.info("%d reflectors measured: azimuth error mean %+.4f m (rms %.4f), range error "

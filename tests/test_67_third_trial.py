@@ -274,3 +274,55 @@ def test_project_that_fails_writes_nothing_and_bad_rows_are_named(tmp_path, caps
     assert [r["id"] for r in rows] == [r["point_id"] for r in meas]
     assert rows[0]["x"] == "" and all(r["x"] and abs(float(r["z"]) - 300) < 1e-3
                                       for r in rows[1:])
+
+
+def _ree():
+    product, refl = NISAR / "REE_RSLC_out17.h5", NISAR / "REE_CR_INFO_out17.csv"
+    if not product.exists():
+        pytest.skip("no NISAR fixture")
+    r = _csv_rows(refl)[0]
+    return product, float(r["Longitude (deg)"]), float(r["Latitude (deg)"])
+
+
+# 6. a reflector list with longitude and latitude swapped
+def test_targets_with_swapped_lon_lat_names_the_file_and_the_order(tmp_path, capsys):
+    product, lon, lat = _ree()
+    out = tmp_path / "t.csv"
+    for name, (x, y), expect in (("swapped.csv", (lat, lon), "look swapped"),
+                                 ("far.csv", (10.0, 45.0), "far from the scene")):
+        refl = tmp_path / name
+        refl.write_text(f"id,x,y,z\nCR1,{x!r},{y!r},0\n")
+        code, _, err = run(capsys, "targets", product, "--points", refl, "--out", out)
+        line = one_error(code, err, str(refl), want=1)
+        assert "no reflector" in line and "inside the image" in line and expect in line, line
+        # the scene is where the survey says (within 0.001 deg)
+        import re
+        c_lon, c_lat = map(float, re.search(r"lon ([-\d.]+), lat ([-\d.]+)", line).groups())
+        assert abs(c_lon - lon) < 1e-3 and abs(c_lat - lat) < 1e-3, line
+        assert not out.exists(), "nothing written"
+    refl = tmp_path / "right.csv"
+    refl.write_text(f"id,x,y,z\nCR1,{lon!r},{lat!r},0\n")
+    code, _, err = run(capsys, "targets", product, "--points", refl, "--out", out)
+    assert code == 0, err
+    assert _csv_rows(out)[0]["status"] == "ok"
+
+
+# 7. chip sizes that no image or memory holds
+def test_targets_chip_sizes_are_bounded(tmp_path, capsys):
+    product, _, _ = _ree()
+    refl = NISAR / "REE_CR_INFO_out17.csv"
+    out = tmp_path / "t.csv"
+    for chip in ("100000", "64x2000", "4"):
+        code, _, err = run(capsys, "targets", product, "--points", refl, "--out", out,
+                           "--chip", chip)
+        line = one_error(code, err, "--chip")
+        assert "from 8 to 1024" in line, line
+    # larger than the 129 x 129 image: named with the image's size, before any work
+    code, _, err = run(capsys, "targets", product, "--points", refl, "--out", out, "--chip",
+                       "200x64")
+    line = one_error(code, err, "--chip")
+    assert "129 lines x 129 columns" in line and "200x64" in line, line
+    assert not out.exists()
+    code, _, err = run(capsys, "targets", product, "--points", refl, "--out", out, "--chip",
+                       "128")
+    assert code == 0, err
