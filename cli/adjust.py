@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .common import (add_crs_arg, add_prior_args, check_block, finite_or_null, load_scene,
-                     log, positive_float, priors_from, product_priors, scene_files)
+                     log, priors_from, product_priors, scene_files, sigma)
 
 
 def add_arguments(p):
@@ -33,8 +33,8 @@ def add_arguments(p):
     p.add_argument("--self-calibration", action="store_true", help="estimate dx0, dy0 per sensor")
     p.add_argument("--group-by", choices=["scene", "strip"], default="scene")
     p.add_argument("--model", choices=["rcd", "rd"], default="rcd")
-    p.add_argument("--gcp-sigma-m", type=positive_float, default=0.1,
-                   help="GCP sigma where the points file gives none (m)")
+    p.add_argument("--gcp-sigma-m", type=sigma(1e4, "m"), default=0.1,
+                   help="GCP sigma where the points file gives none (m; at most 10000)")
     p.add_argument("--no-robust", action="store_true", help="no reweighting or rejection")
     p.add_argument("--out", required=True, help="orientation JSON")
     p.add_argument("--report", required=True, help="report JSON")

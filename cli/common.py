@@ -214,15 +214,33 @@ PRIOR_FLAGS = (("--pos-sigma-m", 10.0, "a0, b0, c0 (m)"),
                ("--sigma-px", 0.5, "image measurement sigma where the file gives none (px)"))
 
 
+#: the largest sigma each prior flag takes: beyond any POS, orbit or measurement a sigma
+#: describes (a weight of 1/sigma^2 that vanishes makes the prior a no-op)
+PRIOR_MAX = {"--pos-sigma-m": 1e5, "--pos-drift-sigma-mps": 1e3, "--att-sigma-deg": 180.0,
+             "--att-drift-sigma-degps": 10.0, "--vel-sigma-mps": 1e3, "--cal-sigma-px": 1e5,
+             "--sigma-px": 1e3}
+
+
+def sigma(upper: float, unit: str, zero: bool = False):
+    """An argparse type for a standard deviation: positive (``zero``: or 0) and at most
+    ``upper`` (in ``unit``), finite."""
+    low = ">= 0" if zero else "> 0"
+    return _number(float, (lambda v: 0 <= v <= upper) if zero else (lambda v: 0 < v <= upper),
+                   f"a sigma {low} and at most {upper:g} {unit}")
+
+
 def add_prior_args(p):
     for flag, default, what in PRIOR_FLAGS:
+        unit = what.rsplit("(", 1)[1].rstrip(")")
+        kind = sigma(PRIOR_MAX[flag], unit)
         if flag == "--sigma-px":
-            p.add_argument(flag, type=positive_float, default=default,
-                           help=f"{what}; default {default:g}")
+            p.add_argument(flag, type=kind, default=default,
+                           help=f"{what}; default {default:g}, at most {PRIOR_MAX[flag]:g}")
             continue
         scenes = "" if flag == "--cal-sigma-px" else " unless the scenes state a pos_accuracy"
-        p.add_argument(flag, type=positive_float, default=None,
-                       help=f"{what}; default {default:g}{scenes}")
+        p.add_argument(flag, type=kind, default=None,
+                       help=f"{what}; default {default:g}{scenes}; at most "
+                            f"{PRIOR_MAX[flag]:g}")
 
 
 def priors_from(args, scenes=()):

@@ -22,7 +22,7 @@ import numpy as np
 
 from .common import (Progress, add_crs_arg, add_dem_args, add_model_args, check_block,
                      check_orientation_names, finite_or_null, load_orientation, load_scene,
-                     log, positive_float, scene_files)
+                     log, positive_float, scene_files, sigma)
 
 
 def add_arguments(p):
@@ -40,9 +40,9 @@ def add_arguments(p):
                         "sigma_px (empty where it has none)")
     p.add_argument("--template-m", type=positive_float, default=None,
                    help="fine template side on the ground (m, default 140)")
-    p.add_argument("--pos-sigma-m", type=positive_float, default=2.0,
+    p.add_argument("--pos-sigma-m", type=sigma(1e3, "m"), default=2.0,
                    help="POS position uncertainty per axis (m): sizes the search windows")
-    p.add_argument("--range-sigma-m", type=positive_float, default=3.0,
+    p.add_argument("--range-sigma-m", type=sigma(1e3, "m"), default=3.0,
                    help="range delay uncertainty (m): sizes the search windows")
     p.add_argument("--seed", type=int, default=0, help="random seed of the RANSAC rejection")
     p.add_argument("--report", help="report JSON (overlaps, quality, rejected)")

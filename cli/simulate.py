@@ -15,7 +15,7 @@ DIR is refused unless --overwrite.
 
 from __future__ import annotations
 
-from .common import log, non_negative_float, positive_float, positive_int
+from .common import log, non_negative_float, positive_float, positive_int, sigma
 
 
 def add_arguments(p):
@@ -24,8 +24,8 @@ def add_arguments(p):
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--blunders", type=non_negative_float, default=None,
                    help="fraction of measurements given 15-40 px blunders (default 0)")
-    p.add_argument("--noise-px", type=non_negative_float, default=None,
-                   help="measurement noise sigma in px (default 0.5)")
+    p.add_argument("--noise-px", type=sigma(100.0, "px", zero=True), default=None,
+                   help="measurement noise sigma in px (default 0.5; at most 100)")
     p.add_argument("--error-model", choices=["motion-compensation", "basic"],
                    default="motion-compensation",
                    help="motion-compensation (default): each strip focused on a straight "

@@ -27,7 +27,8 @@ import numpy as np
 
 from .common import (add_crs_arg, add_model_args, check_distinct_paths, check_orientation_covers,
                      check_output_file, check_output_names, input_paths,
-                     load_orientation, load_scene, log, non_negative_float, positive_int)
+                     load_orientation, load_scene, log, non_negative_float, positive_int,
+                     sigma)
 
 COLUMNS = ["id", "line", "column", "line_predicted", "column_predicted", "d_line", "d_column",
            "azimuth_error_m", "range_error_m", "irw_azimuth_m", "irw_range_m",
@@ -65,9 +66,9 @@ def add_arguments(p):
                         "(point_id,scene_id,line,column,sigma_px)")
     p.add_argument("--points-out", metavar="P.csv",
                    help="the reflectors used, as ground points (id,x,y,z in --crs)")
-    p.add_argument("--sigma-floor-px", type=non_negative_float, default=0.01,
+    p.add_argument("--sigma-floor-px", type=sigma(10.0, "px", zero=True), default=0.01,
                    help="added in quadrature to the clutter-limited precision of each peak "
-                        "in --measurements-out (default 0.01 px)")
+                        "in --measurements-out (default 0.01 px; at most 10)")
     p.add_argument("--plot", metavar="P.png",
                    help="PNG of every measured reflector: its chip and its two cuts")
     add_crs_arg(p)

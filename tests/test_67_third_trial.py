@@ -326,3 +326,51 @@ def test_targets_chip_sizes_are_bounded(tmp_path, capsys):
     code, _, err = run(capsys, "targets", product, "--points", refl, "--out", out, "--chip",
                        "128")
     assert code == 0, err
+
+
+# 8. sigmas beyond any physical meaning
+@pytest.mark.parametrize("command,flag,value,limit", [
+    ("targets", "--sigma-floor-px", "1e300", "at most 10 px"),
+    ("targets", "--sigma-floor-px", "-1", "at most 10 px"),
+    ("adjust", "--pos-sigma-m", "1e300", "at most 100000 m"),
+    ("adjust", "--att-sigma-deg", "200", "at most 180 deg"),
+    ("adjust", "--cal-sigma-px", "1e6", "at most 100000 px"),
+    ("adjust", "--sigma-px", "1e300", "at most 1000 px"),
+    ("adjust", "--gcp-sigma-m", "1e300", "at most 10000 m"),
+    ("orient", "--pos-drift-sigma-mps", "1e300", "at most 1000 m/s"),
+    ("orient", "--att-drift-sigma-degps", "100", "at most 10 deg/s"),
+    ("orient", "--vel-sigma-mps", "1e300", "at most 1000 m/s"),
+    ("match", "--pos-sigma-m", "1e300", "at most 1000 m"),
+    ("match", "--range-sigma-m", "5000", "at most 1000 m"),
+    ("simulate", "--noise-px", "1e9", "at most 100 px"),
+])
+def test_sigma_options_are_bounded(tmp_path, capsys, command, flag, value, limit):
+    sc, gcps, meas = SAMPLE / "scene.json", SAMPLE / "gcps.csv", SAMPLE / "measurements.csv"
+    o = tmp_path / "o"
+    argv = {
+        "targets": ["targets", NISAR / "REE_RSLC_out17.h5", "--points",
+                    NISAR / "REE_CR_INFO_out17.csv", "--out", o / "t.csv"],
+        "adjust": ["adjust", sc, "--measurements", meas, "--points", gcps, "--control",
+                   "P01,P02,P03", "--out", o / "o.json", "--report", o / "r.json",
+                   "--points-out", o / "p.csv"],
+        "orient": ["orient", sc, "--points", gcps, "--measurements", meas, "--json",
+                   o / "r.json", "--resect"],
+        "match": ["match", S / "scene.json", sc, "--dem", S / "dem.tif", "--out", o / "t.csv"],
+        "simulate": ["simulate", "pair", "--out", o / "b"],
+    }[command]
+    code, _, err = run(capsys, *argv, flag + "=" + value)
+    line = one_error(code, err, flag)
+    assert limit in line, line
+    assert not o.exists()
+
+
+def test_the_sigma_floor_at_its_limit_is_the_sigma_written(tmp_path, capsys):
+    product, _, _ = _ree()
+    meas = tmp_path / "m.csv"
+    code, _, err = run(capsys, "targets", product, "--points", NISAR / "REE_CR_INFO_out17.csv",
+                       "--out", tmp_path / "t.csv", "--measurements-out", meas,
+                       "--sigma-floor-px", "10")
+    assert code == 0, err
+    # the noise-free simulation's clutter-limited sigma is far below a pixel: the floor rules
+    s = float(_csv_rows(meas)[0]["sigma_px"])
+    assert 10.0 <= s < 10.01, s
