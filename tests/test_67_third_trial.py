@@ -374,3 +374,18 @@ def test_the_sigma_floor_at_its_limit_is_the_sigma_written(tmp_path, capsys):
     # the noise-free simulation's clutter-limited sigma is far below a pixel: the floor rules
     s = float(_csv_rows(meas)[0]["sigma_px"])
     assert 10.0 <= s < 10.01, s
+
+
+# (found on the way) adjust of the one-scene sample: no point to intersect was an
+# OverflowError in the initial intersection (numpy's bincount of nothing is int)
+def test_adjust_of_one_scene_with_nothing_to_intersect(tmp_path, capsys):
+    o = tmp_path / "o"
+    code, _, err = run(capsys, "adjust", SAMPLE / "scene.json", "--measurements",
+                       SAMPLE / "measurements.csv", "--points", SAMPLE / "gcps.csv",
+                       "--control", "P01,P02,P03", "--out", o / "o.json", "--report",
+                       o / "r.json", "--points-out", o / "p.csv")
+    assert code == 0, err
+    rep = json.loads((o / "r.json").read_text())
+    # three GCPs of sigma 5 cm plane, 8 cm height hold the scene to a few centimetres
+    assert rep["control"]["count"] == 3 and rep["control"]["rms_plane_m"] < 0.1
+    assert rep["control"]["rms_height_m"] < 0.15

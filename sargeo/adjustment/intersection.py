@@ -65,7 +65,9 @@ def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, heigh
         a = np.flatnonzero(active)
         w = 1.0 / problem.meas_sigma[a]
         r = np.stack([vx[a], vy[a]], 1) * w[:, None]
-        cost = np.bincount(problem.meas_point[a], weights=np.sum(r * r, axis=1), minlength=n_p)
+        # (float also when no measurement is active: numpy's bincount of nothing is int)
+        cost = np.bincount(problem.meas_point[a], weights=np.sum(r * r, axis=1),
+                           minlength=n_p).astype(float)
         cost[~np.isfinite(cost)] = np.inf
         if prev is not None:
             worse = cost > prev_cost * (1 + 1e-9) + 1e-12
