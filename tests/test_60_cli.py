@@ -269,7 +269,7 @@ def test_adjust_end_to_end_and_orientation_feeds_project(small_block, tmp_path, 
 @pytest.mark.parametrize("case, expect", [
     ("unknown-scene", "scene_id"),
     ("unknown-control", "--control"),
-    ("infinite-sigma", "--pos-sigma-m: expected a positive number, got 'inf'"),
+    ("infinite-sigma", "--pos-sigma-m: expected a sigma > 0 and at most 100000 m, got 'inf'"),
 ])
 def test_adjust_bad_input(small_block, tmp_path, capsys, case, expect):
     b = small_block
