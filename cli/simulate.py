@@ -95,19 +95,25 @@ def run(args) -> int:
 def _write_atomically(out, write):
     """Build the block in a hidden folder beside ``out``, then rename it into place (an
     existing ``out`` is replaced only once the new block is complete)."""
-    import os
+    import secrets
     import shutil
     import tempfile
     from pathlib import Path
     parent = out.parent if str(out.parent) else Path(".")
     parent.mkdir(parents=True, exist_ok=True)      # as every output of sargeo's commands
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
-    # mkdtemp makes it private (0700): the block gets the permissions of any new folder,
-    # so that workers of another user on a shared file system can read it
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)
+    # the name is chosen before the folder exists and the folder made inside the try, so
+    # that a Ctrl-C at any moment (a loaded machine stretches every step) leaves no folder
+    # behind; made with the permissions of any new folder (not mkdtemp's private 0700), so
+    # that workers of another user on a shared file system can read the block
+    tmp = None
     try:
+        while True:
+            tmp = parent / f".{out.name}.{secrets.token_hex(4)}"
+            try:
+                tmp.mkdir(mode=0o777)
+                break
+            except FileExistsError:
+                continue
         write(tmp)
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=parent))
@@ -118,5 +124,6 @@ def _write_atomically(out, write):
         else:
             tmp.rename(out)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
         raise

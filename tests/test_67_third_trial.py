@@ -389,3 +389,27 @@ def test_adjust_of_one_scene_with_nothing_to_intersect(tmp_path, capsys):
     # three GCPs of sigma 5 cm plane, 8 cm height hold the scene to a few centimetres
     assert rep["control"]["count"] == 3 and rep["control"]["rms_plane_m"] < 0.1
     assert rep["control"]["rms_height_m"] < 0.15
+
+
+# (found on the way: test_an_interrupted_simulate_leaves_no_block failed under load) a
+# Ctrl-C that lands the moment the temporary block folder exists leaves no folder behind
+def test_an_interrupt_as_the_temporary_block_is_made_leaves_nothing(tmp_path, monkeypatch):
+    import os
+    from sargeo_cli.simulate import _write_atomically
+    real = os.mkdir
+
+    def mkdir(path, *a, **k):
+        real(path, *a, **k)
+        if os.path.basename(os.fspath(path)).startswith(".blk."):
+            raise KeyboardInterrupt
+    monkeypatch.setattr(os, "mkdir", mkdir)
+    with pytest.raises(KeyboardInterrupt):
+        _write_atomically(tmp_path / "blk", lambda tmp: (tmp / "x").write_text("x"))
+    monkeypatch.undo()
+    assert not list(tmp_path.iterdir())
+    # and a block written in full has the permissions of any new folder
+    _write_atomically(tmp_path / "blk", lambda tmp: (tmp / "x").write_text("x"))
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "blk").stat().st_mode & 0o777 == 0o777 & ~umask
+    assert [p.name for p in tmp_path.iterdir()] == ["blk"]
