@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .common import (add_crs_arg, add_prior_args, check_block, finite_or_null, load_scene,
-                     log, positive_float, priors_from, product_priors, scene_files)
+                     log, priors_from, product_priors, scene_files, sigma)
 
 
 def add_arguments(p):
@@ -33,8 +33,8 @@ def add_arguments(p):
     p.add_argument("--self-calibration", action="store_true", help="estimate dx0, dy0 per sensor")
     p.add_argument("--group-by", choices=["scene", "strip"], default="scene")
     p.add_argument("--model", choices=["rcd", "rd"], default="rcd")
-    p.add_argument("--gcp-sigma-m", type=positive_float, default=0.1,
-                   help="GCP sigma where the points file gives none (m)")
+    p.add_argument("--gcp-sigma-m", type=sigma(1e4, "m"), default=0.1,
+                   help="GCP sigma where the points file gives none (m; at most 10000)")
     p.add_argument("--no-robust", action="store_true", help="no reweighting or rejection")
     p.add_argument("--out", required=True, help="orientation JSON")
     p.add_argument("--report", required=True, help="report JSON")
@@ -69,12 +69,15 @@ def run(args) -> int:
     from sargeo.io.points_csv import read_ground_points, read_measurements
     from sargeo.problem import adjustment_report, build_problem, summary_table
 
-    from .common import check_distinct_paths, check_output_file, input_paths
+    from .common import (check_distinct_paths, check_output_file, check_output_names,
+                         input_paths)
     crs = parse_crs(args.crs)
     files = scene_files(args.scenes)
     outputs = [("--" + f.replace("_", "-"), getattr(args, f, None))
                for f in ("out", "report", "points_out", "plot")]
     check_distinct_paths(input_paths(args, files), outputs)
+    check_output_names([(flag, path, kind) for (flag, path), kind in
+                        zip(outputs, ("json", "json", "csv", "png"))])
     for flag, path in outputs:
         if path:
             check_output_file(path, flag)
@@ -86,7 +89,8 @@ def run(args) -> int:
     meas = read_measurements(args.measurements)
     control = _control_ids(args)
     problem = build_problem(scenes, known, meas, control, crs, args.gcp_sigma_m, args.sigma_px,
-                            sources=(args.points, args.measurements, "--control"))
+                            sources=(args.points, args.measurements,
+                                     args.control_file or "--control"))
     from .common import priors_and_sources, priors_dict
     priors = priors_from(args, scenes)
     opts = AdjustmentOptions(model=args.model, self_calibration=args.self_calibration,

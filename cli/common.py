@@ -67,23 +67,41 @@ def check_orientation_names(orientation, scenes, source):
 
 
 def scene_files(items):
-    """Scene files from arguments that are files or folders (their *.json and *.xml, and the
-    Sentinel-1 SAFE folders and zips in them); a product folder (RCM: ``metadata/``, a
-    Sentinel-1 SAFE) is one scene."""
-    from sargeo.io import rcm
+    """Scene files from arguments that are files or folders (the products among their *.json
+    and *.xml, and the Sentinel-1 SAFE folders and zips in them); a product folder (RCM:
+    ``metadata/``, a Sentinel-1 SAFE) is one scene. A folder's other files (sargeo's
+    orientations and reports beside the scenes, ...) are skipped with a log line; a folder
+    with no scene at all is an InputError naming what it holds."""
+    from sargeo.io import is_scene, rcm
     out = []
     for it in items:
         path = Path(it)
         if path.is_dir() and (rcm.is_product(path) or (path / "manifest.safe").is_file()):
             out.append(path)
         elif path.is_dir():
-            out += sorted(path.glob("*.json")) + sorted(path.glob("*.xml"))
-            out += sorted(p for p in path.iterdir() if p.is_dir() and
-                          (p / "manifest.safe").is_file())
-            out += sorted(p for p in path.glob("*.zip") if _is_safe(p))
+            listed = sorted(path.glob("*.json")) + sorted(path.glob("*.xml"))
+            found = [p for p in listed if is_scene(p)]
+            found += sorted(p for p in path.iterdir() if p.is_dir() and
+                            (p / "manifest.safe").is_file())
+            found += sorted(p for p in path.glob("*.zip") if _is_safe(p))
+            skipped = sorted(p for p in listed if p not in found)
+            if skipped and found:
+                log.info("%s: %d files that are not scenes skipped: %s", path, len(skipped),
+                         _listing(skipped))
+            if not found:
+                from sargeo.errors import InputError
+                raise InputError(path, "(folder)", "a folder of scene files (products "
+                                 "sargeo reads)", got="none" + (
+                                     f" (it holds {_listing(skipped, 3)})" if skipped else ""))
+            out += found
         else:
             out.append(path)
     return out
+
+
+def _listing(paths, n: int = 4) -> str:
+    names = [p.name for p in paths]
+    return ", ".join(names[:n]) + (f" and {len(names) - n} more" if len(names) > n else "")
 
 
 def _is_safe(path) -> bool:
@@ -196,15 +214,33 @@ PRIOR_FLAGS = (("--pos-sigma-m", 10.0, "a0, b0, c0 (m)"),
                ("--sigma-px", 0.5, "image measurement sigma where the file gives none (px)"))
 
 
+#: the largest sigma each prior flag takes: beyond any POS, orbit or measurement a sigma
+#: describes (a weight of 1/sigma^2 that vanishes makes the prior a no-op)
+PRIOR_MAX = {"--pos-sigma-m": 1e5, "--pos-drift-sigma-mps": 1e3, "--att-sigma-deg": 180.0,
+             "--att-drift-sigma-degps": 10.0, "--vel-sigma-mps": 1e3, "--cal-sigma-px": 1e5,
+             "--sigma-px": 1e3}
+
+
+def sigma(upper: float, unit: str, zero: bool = False):
+    """An argparse type for a standard deviation: positive (``zero``: or 0) and at most
+    ``upper`` (in ``unit``), finite."""
+    low = ">= 0" if zero else "> 0"
+    return _number(float, (lambda v: 0 <= v <= upper) if zero else (lambda v: 0 < v <= upper),
+                   f"a sigma {low} and at most {upper:g} {unit}")
+
+
 def add_prior_args(p):
     for flag, default, what in PRIOR_FLAGS:
+        unit = what.rsplit("(", 1)[1].rstrip(")")
+        kind = sigma(PRIOR_MAX[flag], unit)
         if flag == "--sigma-px":
-            p.add_argument(flag, type=positive_float, default=default,
-                           help=f"{what}; default {default:g}")
+            p.add_argument(flag, type=kind, default=default,
+                           help=f"{what}; default {default:g}, at most {PRIOR_MAX[flag]:g}")
             continue
         scenes = "" if flag == "--cal-sigma-px" else " unless the scenes state a pos_accuracy"
-        p.add_argument(flag, type=positive_float, default=None,
-                       help=f"{what}; default {default:g}{scenes}")
+        p.add_argument(flag, type=kind, default=None,
+                       help=f"{what}; default {default:g}{scenes}; at most "
+                            f"{PRIOR_MAX[flag]:g}")
 
 
 def priors_from(args, scenes=()):
@@ -321,6 +357,16 @@ finite_float = _number(float, lambda v: True, "a finite number")
 positive_int = _number(int, lambda v: v > 0, "a positive integer")
 non_negative_int = _number(int, lambda v: v >= 0, "an integer >= 0")
 
+#: the heights a point on the Earth's surface can have (m, ellipsoidal or orthometric): below
+#: the deepest ocean trench (-11 km) to above the highest summit (8.8 km)
+SURFACE_HEIGHT_M = (-12000.0, 10000.0)
+surface_height = _number(float, lambda v: SURFACE_HEIGHT_M[0] <= v <= SURFACE_HEIGHT_M[1],
+                         f"a height on the Earth's surface, {SURFACE_HEIGHT_M[0]:.0f} to "
+                         f"{SURFACE_HEIGHT_M[1]:.0f} m")
+#: a constant DEM offset (m): geoid undulations reach -106..+85 m; a local datum a few
+#: hundred metres more
+geoid_offset = _number(float, lambda v: abs(v) <= 1000.0, "an offset from -1000 to 1000 m")
+
 
 def check_output_file(path, what="--out"):
     """Fail fast (before any work) if ``path`` cannot be written: a folder, under a regular
@@ -336,6 +382,46 @@ def check_output_file(path, what="--out"):
                 raise InputError(path, what, f"a path under a folder ({q} is a file)")
             break
     check_writable_folder(parent, what, path)
+
+
+#: what each kind of output is written as: extensions, and the format named in the refusal
+OUTPUT_FORMATS = {"json": ((".json",), "a JSON file"), "csv": ((".csv",), "a CSV table"),
+                  "png": ((".png",), "a PNG image"),
+                  "tif": ((".tif", ".tiff"), "a GeoTIFF (COG)")}
+
+
+def check_output_names(outputs):
+    """InputError, before any work, for an output whose name ends with another format's
+    extension than the one written (PNG bytes under dem.tif, JSON under r.csv).
+
+    ``outputs`` are (flag, path, kind) triples, ``kind`` a key of :data:`OUTPUT_FORMATS`;
+    ``path`` None is skipped, and so is an existing folder (the output checks name it)."""
+    from sargeo.errors import InputError
+    for flag, path, kind in outputs:
+        if path is None or Path(path).is_dir():
+            continue
+        exts, what = OUTPUT_FORMATS[kind]
+        if Path(path).suffix.lower() not in exts:
+            raise InputError(path, flag, f"a name ending {' or '.join(exts)} ({what} is "
+                             "written)", got=Path(path).suffix or "no extension")
+
+
+#: file extensions that make a name a file, not a folder (--out-dir, simulate --out)
+FILE_EXTENSIONS = (".tif", ".tiff", ".vrt", ".png", ".jpg", ".jpeg", ".json", ".csv",
+                   ".xml", ".txt", ".h5", ".hdf5", ".nc", ".nitf", ".ntf", ".zip")
+
+
+def check_output_folder_name(path, flag):
+    """InputError for a new output folder named like a file (``--out-dir x.tif``): a name
+    with a file extension of :data:`FILE_EXTENSIONS` that is not an existing folder, or an
+    existing file."""
+    from sargeo.errors import InputError
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise InputError(path, flag, "a folder (it is a file)")
+    if not p.is_dir() and p.suffix.lower() in FILE_EXTENSIONS:
+        raise InputError(path, flag, "a folder name (files are written into it), not a file "
+                         "name", got=f"a name ending {p.suffix}")
 
 
 def _same_file_key(path):
@@ -522,9 +608,9 @@ def add_dem_args(p, required: bool = True, group=None, what: str = "the scenes n
                         "reads (GTX or GeoTIFF, e.g. EGM2008), applied per DEM pixel; 'none': "
                         "they are ellipsoidal. Default: the vertical datum the DEM's CRS "
                         "declares (EPSG:9707: EGM96), else ellipsoidal, with a warning")
-    g.add_argument("--geoid-offset-m", type=finite_float, default=0.0,
+    g.add_argument("--geoid-offset-m", type=geoid_offset, default=0.0,
                    help="a constant added to the DEM heights to make them ellipsoidal "
-                        "(default 0)")
+                        "(m, -1000 to 1000; default 0)")
 
 
 def dem_spec(args, bounds=None):

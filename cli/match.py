@@ -22,7 +22,7 @@ import numpy as np
 
 from .common import (Progress, add_crs_arg, add_dem_args, add_model_args, check_block,
                      check_orientation_names, finite_or_null, load_orientation, load_scene,
-                     log, positive_float, scene_files)
+                     log, positive_float, scene_files, sigma)
 
 
 def add_arguments(p):
@@ -30,7 +30,9 @@ def add_arguments(p):
     add_dem_args(p, what="the scenes need")
     p.add_argument("--out", required=True, help="measurements CSV for sargeo adjust")
     p.add_argument("--spacing", type=positive_float, default=150.0,
-                   help="candidate grid spacing on the ground (m, default 150)")
+                   help="candidate grid spacing on the ground (m, default 150; at least "
+                        "what keeps the grid over the block to 1,000,000 nodes: the refusal "
+                        "names it)")
     p.add_argument("--points", help="known points CSV (id,x,y,z...) to measure as well")
     p.add_argument("--reference-measurements",
                    help="measurements CSV: the first row of a known point is its reference "
@@ -38,9 +40,9 @@ def add_arguments(p):
                         "sigma_px (empty where it has none)")
     p.add_argument("--template-m", type=positive_float, default=None,
                    help="fine template side on the ground (m, default 140)")
-    p.add_argument("--pos-sigma-m", type=positive_float, default=2.0,
+    p.add_argument("--pos-sigma-m", type=sigma(1e3, "m"), default=2.0,
                    help="POS position uncertainty per axis (m): sizes the search windows")
-    p.add_argument("--range-sigma-m", type=positive_float, default=3.0,
+    p.add_argument("--range-sigma-m", type=sigma(1e3, "m"), default=3.0,
                    help="range delay uncertainty (m): sizes the search windows")
     p.add_argument("--seed", type=int, default=0, help="random seed of the RANSAC rejection")
     p.add_argument("--report", help="report JSON (overlaps, quality, rejected)")
@@ -53,6 +55,23 @@ def _positive(name, v):
     from sargeo.errors import InputError
     if not (v > 0 and math.isfinite(v)):
         raise InputError(name, "value", "a positive number", got=v)
+
+
+def _check_spacing(spacing, views, dem):
+    """InputError, before any matching, for a --spacing whose candidate grid over the block
+    would have more than :data:`sargeo.match.MAX_GRID_NODES` nodes (a MemoryError, or days
+    of work, otherwise)."""
+    from sargeo.errors import InputError
+    from sargeo.match import MAX_GRID_NODES, grid_extent, grid_nodes
+    if grid_nodes(views, dem, spacing) <= MAX_GRID_NODES:
+        return
+    w, h = grid_extent(views, dem)
+    least = max(math.sqrt(w * h / MAX_GRID_NODES), max(w, h) / MAX_GRID_NODES, 1e-6)
+    while grid_nodes(views, dem, least) > MAX_GRID_NODES:
+        least *= 1.01
+    raise InputError("--spacing", "value", f"a spacing of at least {least:.3g} m for this "
+                     f"block ({w / 1e3:.3g} x {h / 1e3:.3g} km: at most "
+                     f"{MAX_GRID_NODES:,} candidate grid nodes)", got=spacing)
 
 
 def _views(files, scenes, args, dem):
@@ -117,10 +136,13 @@ def run(args) -> int:
         v = getattr(args, name)
         if v is not None:
             _positive("--" + name.replace("_", "-"), v)
-    from .common import check_distinct_paths, check_output_file, input_paths, raster_inputs
+    from .common import (check_distinct_paths, check_output_file, check_output_names,
+                         input_paths, raster_inputs)
     files = scene_files(args.scenes)
     outputs = [("--" + f, getattr(args, f, None)) for f in ("out", "report", "plot")]
     check_distinct_paths(input_paths(args, files), outputs)
+    check_output_names([(flag, path, kind) for (flag, path), kind in
+                        zip(outputs, ("csv", "json", "png"))])
     for flag, path in outputs:
         if path:
             check_output_file(path, flag)
@@ -141,6 +163,7 @@ def run(args) -> int:
     if len(views) < 2:
         raise InputError("SCENES", "raster", "at least two scenes with images on the DEM",
                          got=len(views))
+    _check_spacing(args.spacing, views, dem)
     kw = dict(spacing_m=args.spacing, pos_sigma_m=args.pos_sigma_m,
               range_sigma_m=args.range_sigma_m, seed=args.seed)
     if args.template_m is not None:

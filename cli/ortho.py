@@ -8,7 +8,8 @@ mosaic.
 
 SCENE is a sargeo-scene/1 JSON, a Sentinel-1 annotation XML, a TerraSAR-X product XML, a
 SICD NITF, an RCM product folder, an ICEYE product XML or a Capella extended JSON, or a folder
-of them (its *.json and *.xml); the image is the scene's "raster"
+of them (the products among its *.json and *.xml: other files, such as sargeo's
+orientations and reports, are skipped); the image is the scene's "raster"
 (for a SICD NITF the file itself) unless --raster.
 DEM heights are in the vertical datum the DEM's CRS declares (EPSG:9707: EGM96, made
 ellipsoidal with sargeo's EGM96 grid), else taken as ellipsoidal (WGS84) with a warning; give
@@ -138,14 +139,11 @@ def _refuse_options_that_do_not_apply(args):
     elif args.quicklook is not None and args.mosaic is None:
         raise InputError("--quicklook", "output", "--out ORTHO.tif or --mosaic MOSAIC.tif with "
                          "it (the quick look is of the single ortho or of the mosaic)")
-    for flag, path, exts, what in (("--out", args.out, (".tif", ".tiff"), "a GeoTIFF (COG)"),
-                                   ("--mosaic", args.mosaic, (".tif", ".tiff"),
-                                    "a GeoTIFF (COG)"),
-                                   ("--quicklook", args.quicklook, (".png",), "a PNG")):
-        if path is not None and not Path(path).is_dir() and \
-                Path(path).suffix.lower() not in exts:     # (a folder is named below)
-            raise InputError(path, flag, f"a name ending {' or '.join(exts)} ({what} is "
-                             "written)", got=Path(path).suffix or "no extension")
+    from .common import check_output_folder_name, check_output_names
+    check_output_names([("--out", args.out, "tif"), ("--mosaic", args.mosaic, "tif"),
+                        ("--quicklook", args.quicklook, "png")])
+    if args.out_dir is not None:
+        check_output_folder_name(args.out_dir, "--out-dir")
 
 
 def _check_map_crs(text):

@@ -15,7 +15,7 @@ DIR is refused unless --overwrite.
 
 from __future__ import annotations
 
-from .common import log, non_negative_float, positive_float, positive_int
+from .common import log, non_negative_float, positive_float, positive_int, sigma
 
 
 def add_arguments(p):
@@ -24,8 +24,8 @@ def add_arguments(p):
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--blunders", type=non_negative_float, default=None,
                    help="fraction of measurements given 15-40 px blunders (default 0)")
-    p.add_argument("--noise-px", type=non_negative_float, default=None,
-                   help="measurement noise sigma in px (default 0.5)")
+    p.add_argument("--noise-px", type=sigma(100.0, "px", zero=True), default=None,
+                   help="measurement noise sigma in px (default 0.5; at most 100)")
     p.add_argument("--error-model", choices=["motion-compensation", "basic"],
                    default="motion-compensation",
                    help="motion-compensation (default): each strip focused on a straight "
@@ -57,7 +57,8 @@ def run(args) -> int:
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not args.overwrite:
         raise InputError(args.out, "--out", "a new or empty folder (or --overwrite)",
                          got="a file" if not out.is_dir() else "a folder with files")
-    from .common import check_writable_folder
+    from .common import check_output_folder_name, check_writable_folder
+    check_output_folder_name(args.out, "--out")
     check_writable_folder(out.parent if str(out.parent) else Path("."), "--out", args.out)
     kw = {"error_model": args.error_model}
     if args.blunders is not None:
@@ -94,19 +95,25 @@ def run(args) -> int:
 def _write_atomically(out, write):
     """Build the block in a hidden folder beside ``out``, then rename it into place (an
     existing ``out`` is replaced only once the new block is complete)."""
-    import os
+    import secrets
     import shutil
     import tempfile
     from pathlib import Path
     parent = out.parent if str(out.parent) else Path(".")
     parent.mkdir(parents=True, exist_ok=True)      # as every output of sargeo's commands
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
-    # mkdtemp makes it private (0700): the block gets the permissions of any new folder,
-    # so that workers of another user on a shared file system can read it
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)
+    # the name is chosen before the folder exists and the folder made inside the try, so
+    # that a Ctrl-C at any moment (a loaded machine stretches every step) leaves no folder
+    # behind; made with the permissions of any new folder (not mkdtemp's private 0700), so
+    # that workers of another user on a shared file system can read the block
+    tmp = None
     try:
+        while True:
+            tmp = parent / f".{out.name}.{secrets.token_hex(4)}"
+            try:
+                tmp.mkdir(mode=0o777)
+                break
+            except FileExistsError:
+                continue
         write(tmp)
         from sargeo.errors import raise_if_interrupted
         raise_if_interrupted()       # a Ctrl-C swallowed on the way still commits nothing
@@ -119,5 +126,6 @@ def _write_atomically(out, write):
         else:
             tmp.rename(out)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
         raise
