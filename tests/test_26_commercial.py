@@ -3,8 +3,9 @@ product carries (``shared/fixtures/commercial/README.md``), the CLI on them, bad
 
 Figures measured on the fixtures (README, "Formats"):
 
-* RCM GRD, 252 ``imageTiePoint``s: columns within 0.0053 px; lines +0.146 .. +0.176 px: all
-  0.16 lines (59 us, or 0.41 m along track) late, the spread 0.03 px. Excluded as causes: the
+* RCM GRD, 252 ``imageTiePoint``s: columns within 0.0051 px; lines +0.153 .. +0.164 px: all
+  0.16 lines (57 us, or 0.41 m along track) late, the spread 0.011 px (0.03 px with the
+  orbit fit before it was held to the modelled acceleration). Excluded as causes: the
   pixel-centre convention (it would move the columns by 0.5 too), the ground-range record
   (one; the columns fit), light time / a bistatic shift (R/c is 7 lines, its change across
   the swath 0.15 lines; the offset changes by 0.008 lines across it), the annotated
@@ -135,6 +136,19 @@ def test_rcm_line_zero_is_the_first_line_time_and_decreasing_order_runs_backward
     assert im.time_span_s == (last, first)
 
 
+def _rcm_vectors(folder):
+    """(scene, t, positions, velocities) of the annotated state vectors of an RCM product."""
+    from sargeo.io.xmldoc import seconds
+    scene = read_scene(folder)
+    doc = rcm.RcmDoc(folder / "metadata" / "product.xml")
+    epoch = np.datetime64(scene.epoch.rstrip("Z"), "ns")
+    svs = doc.root.findall("sourceAttributes/orbitAndAttitude/orbitInformation/stateVector")
+    t = np.array([seconds(doc.time("timeStamp", s), epoch) for s in svs])
+    pos = np.array([[doc.float(f"{a}Position", s) for a in "xyz"] for s in svs])
+    vel = np.array([[doc.float(f"{a}Velocity", s) for a in "xyz"] for s in svs])
+    return scene, t, pos, vel
+
+
 def test_rcm_orbit_fit_is_what_puts_the_columns_right():
     """The annotated positions scatter by ~0.2 m: interpolated as they are (SPEC 2) the tie
     points miss their columns by more than 0.1 px where the fitted orbit (the reader's) puts
@@ -143,14 +157,7 @@ def test_rcm_orbit_fit_is_what_puts_the_columns_right():
 
     from sargeo.scene import Trajectory
     folder = RCM_DIRS[0]
-    scene = read_scene(folder)
-    doc = rcm.RcmDoc(folder / "metadata" / "product.xml")
-    from sargeo.io.xmldoc import seconds
-    epoch = np.datetime64(scene.epoch.rstrip("Z"), "ns")
-    svs = doc.root.findall("sourceAttributes/orbitAndAttitude/orbitInformation/stateVector")
-    t = np.array([seconds(doc.time("timeStamp", s), epoch) for s in svs])
-    pos = np.array([[doc.float(f"{a}Position", s) for a in "xyz"] for s in svs])
-    vel = np.array([[doc.float(f"{a}Velocity", s) for a in "xyz"] for s in svs])
+    scene, t, pos, vel = _rcm_vectors(folder)
     im = scene.image
     first = int(np.ceil((t[-1] - 0.05 - im.first_line_time_s) / im.line_interval_s))
     sub = replace(im, lines=im.lines - first, first_line_time_s=im.line_to_time(first))
@@ -163,6 +170,83 @@ def test_rcm_orbit_fit_is_what_puts_the_columns_right():
         proj = make_model(sc, "rd").ground_to_image(ecef[keep])
         errs.append(np.max(np.abs(proj.column - pixel[keep])))
     assert errs[1] < 0.05 < 0.1 < errs[0], errs
+
+
+def _orbit_against(scene, reference, trajectory, ecef):
+    """Largest |position| (m) and |velocity| (m/s) difference over the image's lines, and of
+    the tie points' (line, column) between two trajectories of ``scene``."""
+    from dataclasses import replace
+
+    from sargeo.trajectory import interpolate
+    tt = np.linspace(*scene.image.time_span_s, 101)
+    p0, v0 = interpolate(reference, tt)[:2]
+    p1, v1 = interpolate(trajectory, tt)[:2]
+    a = make_model(replace(scene, trajectory=reference), "rd").ground_to_image(ecef)
+    b = make_model(replace(scene, trajectory=trajectory), "rd").ground_to_image(ecef)
+    return (np.max(np.linalg.norm(p1 - p0, axis=1)), np.max(np.linalg.norm(v1 - v0, axis=1)),
+            np.max(np.abs(b.line - a.line)), np.max(np.abs(b.column - a.column)))
+
+
+def test_rcm_orbit_fit_with_noisy_velocities_stays_on_the_noise_free_fit():
+    """The fixture's vectors with +-0.5 m/s added to the velocities, alternating in sign from
+    vector to vector (the pattern of an RCM-3 spotlight product's): the fit stays within
+    0.2 m and 0.05 m/s of the fit to the vectors as they are over the image, and the tie
+    points within 1 line and 0.1 px in range (the positions' own 0.13 m scatter, no longer
+    helped by the velocities, is what is left: ~0.6 lines). The velocities' sigma is
+    estimated as the noise's (0.5 / sqrt 3 per axis); with the former fixed weights (0.1 m,
+    1e-4 m/s, no acceleration model) the same data move the tie points by more than 10
+    lines."""
+    from sargeo.io import orbitfit
+    folder = RCM_DIRS[0]
+    scene, t, pos, vel = _rcm_vectors(folder)
+    _, _, ecef = _tie_points(folder / "metadata" / "product.xml")
+    lo, hi = scene.image.time_span_s
+    cover = (lo - 0.5, hi + 0.5)
+    reference, _ = orbitfit.smooth_trajectory("ref", t, pos, vel, cover)
+    noise = 0.5 * (-1.0) ** np.arange(t.size)[:, None] * np.ones(3) / np.sqrt(3.0)
+    noisy, fit = orbitfit.smooth_trajectory("noisy", t, pos, vel + noise, cover)
+    dp, dv, dl, dc = _orbit_against(scene, reference, noisy, ecef)
+    assert dp < 0.2 and dv < 0.05 and dl < 1.0 and dc < 0.1, (dp, dv, dl, dc)
+    assert fit.estimated == (True, True)
+    assert abs(fit.velocity_sigma_mps / (0.5 / np.sqrt(3.0)) - 1.0) < 0.1, fit
+    rng = np.random.default_rng(5)
+    noisy, fit = orbitfit.smooth_trajectory("random", t, pos,
+                                            vel + rng.normal(0.0, 0.5, vel.shape), cover)
+    dp, dv, dl, dc = _orbit_against(scene, reference, noisy, ecef)
+    assert dp < 0.2 and dv < 0.05 and dl < 1.0 and dc < 0.1, (dp, dv, dl, dc)
+    fixed, _ = orbitfit.smooth_trajectory("fixed", t, pos, vel + noise, cover, degree=4,
+                                          position_sigma_m=0.1, velocity_sigma_mps=1e-4,
+                                          acceleration_sigma_mps2=None)
+    assert _orbit_against(scene, reference, fixed, ecef)[2] > 10.0
+
+
+def test_rcm_orbit_fit_with_noisy_positions_stays_on_the_orbit():
+    """A smooth orbit (the fit to the fixture's vectors, at their times) with 0.2 m of random
+    noise added to each position coordinate, velocities exact: the fit stays within 0.2 m of
+    the orbit over the image (the noise is 0.35 m per vector) and the tie points within 0.05
+    px; the positions' sigma is estimated within 30 % of the noise's, the velocities' sits on
+    its floor. The vectors of that orbit as they are give sigmas on their floors and the
+    orbit back within 1 mm."""
+    from sargeo.io import orbitfit
+    folder = RCM_DIRS[0]
+    scene, t, pos, vel = _rcm_vectors(folder)
+    _, _, ecef = _tie_points(folder / "metadata" / "product.xml")
+    lo, hi = scene.image.time_span_s
+    cover = (lo - 0.5, hi + 0.5)
+    orbit, _ = orbitfit.smooth_trajectory("orbit", t, pos, vel, cover)
+    k = np.searchsorted(orbit.times_s, t - 1e-6)
+    assert np.allclose(orbit.times_s[k], t)
+    true_p, true_v = orbit.positions_m[k], orbit.velocities_mps[k]
+    exact, fit = orbitfit.smooth_trajectory("exact", t, true_p, true_v, cover)
+    assert (fit.position_sigma_m, fit.velocity_sigma_mps) == (orbitfit.POSITION_FLOOR_M,
+                                                               orbitfit.VELOCITY_FLOOR_MPS)
+    assert _orbit_against(scene, orbit, exact, ecef)[0] < 1e-3
+    noisy_p = true_p + np.random.default_rng(0).normal(0.0, 0.2, true_p.shape)
+    noisy, fit = orbitfit.smooth_trajectory("noisy", t, noisy_p, true_v, cover)
+    dp, dv, dl, dc = _orbit_against(scene, orbit, noisy, ecef)
+    assert dp < 0.2 and dl < 0.05 and dc < 0.05, (dp, dv, dl, dc)
+    assert abs(fit.position_sigma_m / 0.2 - 1.0) < 0.3, fit
+    assert fit.velocity_sigma_mps == orbitfit.VELOCITY_FLOOR_MPS
 
 
 def _flip_lines(text, lines):

@@ -19,7 +19,9 @@ capellaspace/capella-reader): times are UTC; the scene epoch is ``collect.start_
   velocities are the ones that put the scene-centre target on the centre pixel (0.000 lines;
   the positions' derivative 0.135 lines off). The trajectory is
   :func:`sargeo.io.orbitfit.smooth_trajectory` with the velocities held to 1e-6 m/s and the
-  positions to 0.1 mm (SPEC 9.8), reaching up to 2 s beyond the vectors;
+  positions to 0.1 mm (fixed, not estimated from their scatter; degree 5) (SPEC 9.8),
+  reaching up to 2 s beyond the vectors (its modelled acceleration moves the fixtures'
+  orbits by 0.3 um and 0.8 um/s at most);
 * ``pfa`` (spotlight): the polar-format grid is SICD's RGAZIM/PFA grid
   (:class:`sargeo.sicd_grid.SicdGeometry`): ``scene_reference_point_row_col`` (grid row =
   range, grid column = azimuth), ``row_direction``/``col_direction`` and their sample

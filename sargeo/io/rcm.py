@@ -21,10 +21,13 @@ product.xml is a SCENE. The conventions read here (RCM Product Specification RCM
   Sentinel-1 GRD, SPEC 9.1). The product carries no ground-from-slant polynomial: one is
   fitted for the inverse mapping (:mod:`sargeo.io.groundrange`);
 * SLC: slant range ``slantRangeNearEdge`` + column x ``sampledPixelSpacing``;
-* the orbit: ``sourceAttributes/orbitAndAttitude/orbitInformation/stateVector``. Their
-  positions scatter by ~0.2 m about a smooth orbit while the velocities are smooth to ~0.3
-  mm/s, and the image may outlast them (the fixture's by 0.46 s): the trajectory is the joint
-  least-squares fit of :mod:`sargeo.io.orbitfit` (SPEC 9.8);
+* the orbit: ``sourceAttributes/orbitAndAttitude/orbitInformation/stateVector``. They are
+  not smooth, and not in one way: the fixture's positions scatter by ~0.2 m about a smooth
+  orbit while its velocities are smooth to ~0.3 mm/s, a public RCM-3 spotlight product's
+  velocities scatter by ~0.2 m/s; and the image may outlast them (the fixture's by 0.46 s):
+  the trajectory is the least-squares fit of :mod:`sargeo.io.orbitfit` (SPEC 9.8), each
+  group weighted by its own scatter, the degree chosen by cross-validation, held to the
+  modelled acceleration of an Earth-fixed orbit;
 * the Doppler centroid (``dopplerCentroid/dopplerCentroidEstimate``) is the data's, not the
   geometry's: the scene's Doppler is zero (SPEC 4); :func:`read_doppler_centroid` returns it;
 * ``atmosphericPropagationDelay`` is annotated with ``atmosphericCorrection`` false: the
