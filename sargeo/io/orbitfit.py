@@ -245,8 +245,8 @@ def smooth_trajectory(source, times_s, positions_m, velocities_mps, cover_s,
 
     scores = ()
     if degree is None:
-        # each axis keeps 2 (w - 1) - (d + 1) >= 2 observations to spare without a vector
-        top = 2 * (w - 1) - 3
+        # each axis keeps an observation to spare without a vector
+        top = (3 if sa else 2) * (w - 1) - 2
         low = min(_lowest_degree(t, pos, vel, w), top)
         cands = list(range(low, min(low + extra_degrees, top) + 1))
         sig = {d: _sigmas(windows(d), fixed) for d in cands}
