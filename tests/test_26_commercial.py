@@ -172,6 +172,25 @@ def test_rcm_orbit_fit_is_what_puts_the_columns_right():
     assert errs[1] < 0.05 < 0.1 < errs[0], errs
 
 
+def test_rcm_modelled_acceleration_is_the_annotated_velocities_rate():
+    """orbitfit.gravity_ecef at the fixture's vectors equals the central differences of its
+    annotated velocities (smooth to ~0.3 mm/s, 1 s apart) within 1e-3 m/s^2, against a total
+    of ~8 m/s^2 of which J2 is ~0.01 and the Coriolis term ~1 m/s^2: each term and its sign
+    is checked by the product's own numbers."""
+    from sargeo.io import orbitfit
+    _, t, pos, vel = _rcm_vectors(RCM_DIRS[0])
+    rate = (vel[2:] - vel[:-2]) / (t[2:] - t[:-2])[:, None]
+    model = orbitfit.gravity_ecef(pos[1:-1], vel[1:-1])
+    assert np.max(np.linalg.norm(model - rate, axis=1)) < 1e-3
+    saved = orbitfit.J2
+    try:
+        orbitfit.J2 = 0.0
+        no_j2 = orbitfit.gravity_ecef(pos[1:-1], vel[1:-1])
+    finally:
+        orbitfit.J2 = saved
+    assert np.min(np.linalg.norm(no_j2 - rate, axis=1)) > 5e-3
+
+
 def _orbit_against(scene, reference, trajectory, ecef):
     """Largest |position| (m) and |velocity| (m/s) difference over the image's lines, and of
     the tie points' (line, column) between two trajectories of ``scene``."""
