@@ -56,14 +56,21 @@ GHOST = ("LAYOUT=IFDS_BEFORE_DATA\nBLOCK_ORDER=ROW_MAJOR\nBLOCK_LEADER=SIZE_AS_U
 @dataclass(frozen=True)
 class CogLayout:
     """The block structure of one COG: full-resolution size, bands, block size, compression,
-    and the overview level sizes (GDAL's OVERVIEWS=AUTO: halved, rounded down, until the level
-    fits one block)."""
+    interleave ('pixel': one block holds every band; 'band': one block per band, the blocks
+    of each level band after band), and the overview level sizes (GDAL's OVERVIEWS=AUTO:
+    halved, rounded down, until the level fits one block)."""
 
     width: int
     height: int
     bands: int
     compress: str
     block: int
+    interleave: str = "pixel"
+
+    @property
+    def planes(self) -> int:
+        """Blocks per block position: the bands with 'band' interleave, else 1."""
+        return self.bands if self.interleave == "band" else 1
 
     @property
     def levels(self) -> list:
@@ -84,17 +91,20 @@ class CogLayout:
         """rasterio profile of a GTiff whose blocks are this COG's blocks."""
         p = dict(driver="GTiff", width=width, height=height, count=count or self.bands,
                  dtype="float32", tiled=True, blockxsize=self.block, blockysize=self.block,
-                 interleave="pixel", **GTIFF_COMPRESS[self.compress])
+                 interleave=self.interleave if (count or self.bands) > 1 else "pixel",
+                 **GTIFF_COMPRESS[self.compress])
         if self.compress != "none":
             p["predictor"] = 3
         return p
 
 
-def layout_for(width: int, height: int, bands: int, compress: str) -> CogLayout:
+def layout_for(width: int, height: int, bands: int, compress: str,
+               interleave: str = "pixel") -> CogLayout:
     if compress not in COMPRESS:
         from ..errors import InputError
         raise InputError("--compress", "value", "one of " + ", ".join(COMPRESS), got=compress)
-    return CogLayout(int(width), int(height), int(bands), compress, block_size(width, height))
+    return CogLayout(int(width), int(height), int(bands), compress, block_size(width, height),
+                     interleave if bands > 1 else "pixel")
 
 
 def raw_path(block_path) -> Path:
@@ -103,12 +113,31 @@ def raw_path(block_path) -> Path:
     return p.with_suffix(".npy")
 
 
+def ref_path(block_path) -> Path:
+    """The plane references of a tile that takes some of its blocks from other tile files
+    (:func:`write_tile_blocks` with ``reuse``)."""
+    return Path(block_path).with_suffix(".ref.json")
+
+
+def tile_done(block_path) -> bool:
+    """Whether a tile written by :func:`write_tile_blocks` is complete."""
+    p = Path(block_path)
+    return (p.is_file() and p.stat().st_size > 0) or ref_path(p).is_file()
+
+
 def write_tile_blocks(path, data: np.ndarray, layout: CogLayout, raw: Optional[np.ndarray] = None,
-                      tags: Optional[dict] = None):
+                      tags: Optional[dict] = None, reuse: Optional[dict] = None):
     """Write one tile: ``raw`` (default ``data``; float32 (bands, rows, cols)) as the
     ``.npy`` twin, then ``data`` (the COG's bands) as whole COG blocks (padded with NaN),
     compressed with the layout's options, with ``tags``; both atomically, the block file
-    last (a tile whose block file exists is complete)."""
+    last (a tile whose block file exists is complete).
+
+    ``reuse`` {plane: block file}: plane ``plane``'s blocks (a band of a 'band' layout, or
+    the one plane of a one-band layout) are those of the one-plane tile file given, whose
+    values are this tile's values of that plane bit for bit, compressed with the same
+    options on the same block grid (the caller's guarantee); they are not compressed again.
+    The other planes go to a block file of their own and a reference file (:func:`ref_path`,
+    written last) lists where each plane's blocks are."""
     import rasterio
     data = np.asarray(data, dtype=np.float32)
     raw = data if raw is None else np.asarray(raw, dtype=np.float32)
@@ -116,6 +145,23 @@ def write_tile_blocks(path, data: np.ndarray, layout: CogLayout, raw: Optional[n
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     with open(raw_path(path), "wb") as f:
         np.save(f, np.ascontiguousarray(raw))
+    if reuse:
+        import json
+        rest = [q for q in range(layout.planes) if q not in reuse]
+        own = Path(path).with_suffix(".planes.tif")
+        if rest:
+            sub = layout if len(rest) == layout.planes else CogLayout(
+                layout.width, layout.height, len(rest), layout.compress, layout.block,
+                layout.interleave)
+            per = data.shape[0] // layout.planes
+            write_tile_blocks(own, np.concatenate([data[q * per:(q + 1) * per] for q in rest]),
+                              sub, raw=data[:0], tags=tags)
+            raw_path(own).unlink()
+        planes = [[str(reuse[q]), 0] if q in reuse else [str(own), rest.index(q)]
+                  for q in range(layout.planes)]
+        with atomic_path(ref_path(path), suffix=".json") as tmp:
+            tmp.write_text(json.dumps({"planes": planes}))
+        return
     b = layout.block
     rows, cols = data.shape[1], data.shape[2]
     pr, pc = -(-rows // b) * b, -(-cols // b) * b
@@ -252,6 +298,26 @@ def _blocks_of(path) -> tuple:
     return ifd, off, cnt
 
 
+def tile_blocks(path) -> list:
+    """(file, offset, byte count) of every block of a tile written by
+    :func:`write_tile_blocks`, plane after plane, each plane's blocks row-major."""
+    rp = ref_path(path)
+    if not rp.is_file():
+        _, off, cnt = _blocks_of(path)
+        return [(str(path), int(o), int(c)) for o, c in zip(off, cnt)]
+    import json
+    out, files = [], {}
+    for f, q in json.loads(rp.read_text())["planes"]:
+        if f not in files:
+            ifd, off, cnt = _blocks_of(f)
+            n = int(ifd[tiff.PLANAR_CONFIG].values()[0]) if tiff.PLANAR_CONFIG in ifd else 1
+            planes = int(ifd[tiff.SAMPLES_PER_PIXEL].values()[0]) if n == 2 else 1
+            files[f] = (off.reshape(planes, -1), cnt.reshape(planes, -1))
+        off, cnt = files[f]
+        out += [(f, int(o), int(c)) for o, c in zip(off[q], cnt[q])]
+    return out
+
+
 class CogBuilder:
     """A COG built from its tiles in row-major order (tile rows top to bottom), each given
     once: as a tile file (:func:`write_tile_blocks`: its blocks are copied, its raw values
@@ -265,7 +331,8 @@ class CogBuilder:
         self.folder = Path(folder)
         self.pyr = _Pyramid(layout, kinds, self.folder, threads) if layout.levels else None
         nbx, nby = layout.blocks(layout.width, layout.height)
-        self.src = [[None] * nbx for _ in range(nby)]
+        # per plane (:attr:`CogLayout.planes`), the source of every full-resolution block
+        self.src = [[[None] * nbx for _ in range(nby)] for _ in range(layout.planes)]
         self.fed = 0                  # rows given to the overviews
         self.strip = None             # the current row of tiles: (row0, values)
         self.spill = None
@@ -275,8 +342,7 @@ class CogBuilder:
     # -- tiles
     def add_file(self, path, r0: int, c0: int, rows: int, cols: int):
         """A tile written by :func:`write_tile_blocks`."""
-        _, off, cnt = _blocks_of(path)
-        self._place(r0, c0, cols, [(str(path), int(o), int(c)) for o, c in zip(off, cnt)])
+        self._place(r0, c0, cols, tile_blocks(path))
         if self.pyr is not None:
             a = np.load(raw_path(path), mmap_mode="r")
             self._values(r0, c0, rows, a[:self.layout.bands, :rows, :cols])
@@ -304,12 +370,14 @@ class CogBuilder:
 
     def _place(self, r0, c0, cols, refs):
         b = self.layout.block
-        nby, nbx = len(self.src), len(self.src[0])
+        nby, nbx = len(self.src[0]), len(self.src[0][0])
         tbx = -(-cols // b)
+        per = len(refs) // self.layout.planes
         for k, ref in enumerate(refs):
+            q, k = divmod(k, per)
             by, bx = r0 // b + k // tbx, c0 // b + k % tbx
             if by < nby and bx < nbx:
-                self.src[by][bx] = ref
+                self.src[q][by][bx] = ref
 
     # -- overviews
     def _values(self, r0, c0, rows, values):
@@ -408,6 +476,7 @@ def _write(out_path, layout: CogLayout, geo: dict, coding: dict, src, nan_block:
            levels):
     """The COG file: header, ghost header, IFDs, then the blocks (smallest overview first,
     full resolution last), each with its size before it and its last 4 bytes after it."""
+    src = [row for plane in src for row in plane]       # plane after plane, row-major
     sizes0 = [[(s[2] if s is not None else len(nan_block)) for s in row] for row in src]
     level_sizes = [cnt for _, _, cnt in levels]
     data_bytes = sum(sum(r) for r in sizes0) + sum(int(c.sum()) for c in level_sizes)
@@ -506,7 +575,7 @@ def _ifds(layout: CogLayout, geo: dict, coding: dict, big: bool) -> list:
         t[tiff.IMAGE_LENGTH] = tiff.tag(dim, [h])
         t[tiff.TILE_WIDTH] = tiff.tag(tiff.SHORT, [layout.block])
         t[tiff.TILE_LENGTH] = tiff.tag(tiff.SHORT, [layout.block])
-        n = np.prod(layout.blocks(w, h))
+        n = np.prod(layout.blocks(w, h)) * layout.planes
         t[tiff.TILE_OFFSETS] = tiff.tag(typ, [0] * int(n))
         t[tiff.TILE_BYTE_COUNTS] = tiff.tag(typ, [0] * int(n))
         if k == 0:

@@ -172,7 +172,7 @@ def produce_block(job: OrthoJob, out_dir, executor=None, mosaic_path=None,
     if not resume and work.exists():
         shutil.rmtree(work)
     work.mkdir(parents=True, exist_ok=True)
-    for pattern in (".*.tif*", ".*.npy*"):
+    for pattern in (".*.tif*", ".*.npy*", ".*.ref.json*"):
         for tmp in work.rglob(pattern):
             # temporaries of a killed run: never complete, never used
             tmp.unlink(missing_ok=True)
@@ -289,7 +289,8 @@ def _mosaic(job, executor, mosaic_path, feather_px, balance, mosaic_layers, mosa
     want_source = "source" in mosaic_layers
     items = [(t, feather_px, None if gains is None else tuple(gains), want_source,
               str(mdir / f"r{t.row0:07d}_c{t.col0:07d}.tif")) for t in mtiles]
-    todo = [it for it in items if not (resume and _finished(Path(it[4])))]
+    from ..io.cog_direct import tile_done
+    todo = [it for it in items if not (resume and tile_done(it[4]))]
     kept = len(items) - len(todo)
     # first the winner of every pixel, tile by tile; then the tiles, each reading its own
     # tile of every scene once and its neighbours' winners

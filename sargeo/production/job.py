@@ -197,14 +197,15 @@ def scene_layout(job: OrthoJob, scene_index: int):
         return band_layout(src, job.options)
 
 
-def direct_layout(width: int, height: int, bands: int, dtype: str, options: OrthoOptions):
+def direct_layout(width: int, height: int, bands: int, dtype: str, options: OrthoOptions,
+                  interleave: str = "pixel"):
     """The COG layout (:class:`sargeo.io.cog_direct.CogLayout`) of an output whose tiles
     carry its blocks, or None where the COG is copied by GDAL's COG driver instead (complex
     data; a tile size that is not a multiple of the COG block size)."""
     from ..io.cog_direct import layout_for
     if dtype != "float32":
         return None
-    lay = layout_for(width, height, bands, options.compress)
+    lay = layout_for(width, height, bands, options.compress, interleave)
     return lay if options.tile_size % lay.block == 0 else None
 
 

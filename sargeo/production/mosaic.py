@@ -240,18 +240,32 @@ def _winners_around(job, r0: int, c0: int, r1: int, c1: int) -> np.ndarray:
 
 
 def mosaic_layout(job, want_source: bool):
-    """The mosaic COG's direct layout (:func:`sargeo.production.job.direct_layout`) or None."""
+    """The mosaic COG's direct layout (:func:`sargeo.production.job.direct_layout`) or None:
+    band interleaved (each band's blocks compressed on their own: the image band of a tile
+    that is one scene's tile is that tile's blocks, and a source band apart from the image
+    compresses to almost nothing)."""
     from .job import direct_layout
     g = job.grid
     return direct_layout(g.width, g.height, job_layout(job, 0).image_bands + want_source,
-                         "float32", job.options)
+                         "float32", job.options, interleave="band")
+
+
+def _reusable(job, scene_index: int, lay) -> bool:
+    """Whether the blocks of scene ``scene_index``'s tile files can stand for the mosaic's
+    image band over the same tile: one band, compressed alike on the same block grid."""
+    from .job import cog_layout
+    s = cog_layout(job, scene_index, job_layout(job, scene_index))
+    return (lay is not None and s is not None and s.bands == 1 and s.block == lay.block
+            and s.compress == lay.compress)
 
 
 def mosaic_tile(job, tile: Tile, feather_px: float, gains, want_source: bool, out_path):
     """Compute one mosaic tile (image bands, then ``source`` if asked) and write its tile file
-    atomically: each scene with a tile there read once (its own tile), the seams around it
-    from the winner rows of :func:`winner_row` (the tile grown by the feather's reach).
-    The same pixels as :func:`blend` over the grown region gives inside the tile."""
+    atomically: the seams around it from the winner rows of :func:`winner_row` (the tile
+    grown by the feather's reach), then each scene that wins somewhere there read once (its
+    own tile; the others have no weight in the tile). The same pixels as :func:`blend` over
+    the grown region gives inside the tile. Where the tile is one scene's tile unchanged,
+    the mosaic's image band takes that tile's compressed blocks."""
     t0 = time.perf_counter()
     g = job.grid
     halo = int(math.ceil(feather_px / 2)) + 1 if feather_px > 0 else 0
@@ -260,38 +274,40 @@ def mosaic_tile(job, tile: Tile, feather_px: float, gains, want_source: bool, ou
     c1 = min(tile.col0 + tile.cols + halo, g.width)
     nb = job_layout(job, 0).image_bands
     kind = value_kind(job)
-    idx = scenes_at(job, tile, 0)
-    n_around = len(scenes_at(job, tile, halo))
-    vals, valid = [], []
-    for s in idx:
-        a = _read_region(job, s, tile.row0, tile.col0, tile.rows, tile.cols,
-                         list(range(1, nb + 1)) + [job_layout(job, s).count + 1])
-        v = a[:nb]
-        if gains is not None:
-            v = apply_gain(v, float(gains[s]), kind).astype(np.float32)
-        vals.append(v)
-        valid.append(np.isfinite(a[nb].real) & np.isfinite(v[0]))
     win_all = _winners_around(job, r0, c0, r1, c1)
     ys = slice(tile.row0 - r0, tile.row0 - r0 + tile.rows)
     xs = slice(tile.col0 - c0, tile.col0 - c0 + tile.cols)
     win = win_all[ys, xs]
+    # scenes with a tile here and a winning pixel in the grown region: a scene that wins
+    # nowhere there has zero weight everywhere in the tile
+    winning = set(np.unique(win_all).tolist())
+    idx = [s for s in scenes_at(job, tile, 0) if s in winning]
+    direct = feather_px <= 0 or len(idx) <= 1
+    vals, valid = [], []
+    for s in idx:
+        bands = list(range(1, nb + 1)) + ([] if direct else [job_layout(job, s).count + 1])
+        a = _read_region(job, s, tile.row0, tile.col0, tile.rows, tile.cols, bands)
+        v = a[:nb]
+        if gains is not None:
+            v = apply_gain(v, float(gains[s]), kind).astype(np.float32)
+        vals.append(v)
+        if not direct:
+            valid.append(np.isfinite(a[nb].real) & np.isfinite(v[0]))
     out = np.full((nb, tile.rows, tile.cols), np.nan, np.float32)
-    if idx and (feather_px <= 0 or n_around == 1):
+    if direct:
         for s, v in zip(idx, vals):
             sel = win == s
             out[:, sel] = v[:, sel]
-    elif idx:
+    else:
         # blend()'s arithmetic (float32 weights, float64 sums), compiled; the distance
         # transforms only for scenes whose region has a border around the tile
-        from ..ortho_kernels import FEATHER_DISTANCE, FEATHER_ONE, FEATHER_ZERO, feather_tile
+        from ..ortho_kernels import FEATHER_DISTANCE, FEATHER_ONE, feather_tile
         n = len(idx)
         sd = np.zeros((n, tile.rows, tile.cols), np.float32)
         modes = np.empty(n, np.int64)
         for k, s in enumerate(idx):
             region = win_all == s
-            if not region.any():
-                modes[k] = FEATHER_ZERO
-            elif region.all():
+            if region.all():
                 modes[k] = FEATHER_ONE
             else:
                 modes[k] = FEATHER_DISTANCE
@@ -308,7 +324,11 @@ def mosaic_tile(job, tile: Tile, feather_px: float, gains, want_source: bool, ou
     lay = mosaic_layout(job, want_source)
     if lay is not None:
         from ..io.cog_direct import write_tile_blocks
-        write_tile_blocks(out_path, data, lay)
+        reuse = None
+        if (nb == 1 and len(idx) == 1 and gains is None and _reusable(job, idx[0], lay)
+                and np.array_equal(out.view(np.uint32), vals[0].view(np.uint32))):
+            reuse = {0: job.tile_path(idx[0], tile)}   # bit for bit that tile's band
+        write_tile_blocks(out_path, data, lay, reuse=reuse)
     else:
         from ..io.cog import write_tile
         write_tile(out_path, data)
