@@ -118,17 +118,19 @@ def seam_shifts(folder, win=256, min_response=0.05):
 
 def compare_outputs(a, b):
     """Per output of folder ``a`` against the same name in ``b``: full resolution identical
-    (NaN as NaN), the largest relative difference of the overviews per band, and the
-    rio-cogeo validity of ``b``'s."""
+    (the profile but for the interleave, tags, band descriptions, values with NaN as NaN),
+    the largest relative difference of the overviews per band, the rio-cogeo validity of
+    ``b``'s, and the interleave of each if they differ."""
     import rasterio
     from rio_cogeo.cogeo import cog_validate
     rows = []
     for p in sorted(Path(a).glob("*.tif")):
         q = Path(b) / p.name
         with rasterio.open(p) as o, rasterio.open(q) as n:
-            same = (o.profile == n.profile or all(
-                str(o.profile[k]) == str(n.profile[k]) for k in o.profile)) and \
+            same = all(str(o.profile[k]) == str(n.profile.get(k)) for k in o.profile
+                       if k != "interleave") and \
                 o.tags() == n.tags() and o.descriptions == n.descriptions
+            il = (o.profile.get("interleave"), n.profile.get("interleave"))
             full = same and np.array_equal(o.read(), n.read(), equal_nan=True)
             ovr = []
             for lv in range(len(o.overviews(1))):
@@ -143,7 +145,8 @@ def compare_outputs(a, b):
                            np.maximum(np.abs(x[k][f]), 1e-30)).max() if f.any() else 0.0
                     per_band.append((nan_same, float(rel)))
                 ovr.append(per_band)
-        rows.append((p.name, full, ovr, cog_validate(str(q), quiet=True)[0]))
+        rows.append((p.name, full, ovr, cog_validate(str(q), quiet=True)[0],
+                     "" if il[0] == il[1] else f"; interleave {il[0]} -> {il[1]}"))
     return rows
 
 
@@ -183,13 +186,13 @@ def ortho_only(a, d, blk, log):
               f"s, mosaic {b.get('mosaic', 0):.1f} s: {100 * cogs / b.get('tiles', 1e-9):.0f} %")
     if a.baseline:
         tag = f"{a.preset}-x{a.pixel_scale}"
-        for nm, full, ovr, valid in compare_outputs(d / f"ortho-only-{tag}-baseline-w{a.workers}",
+        for nm, full, ovr, valid, il in compare_outputs(d / f"ortho-only-{tag}-baseline-w{a.workers}",
                                                     d / f"ortho-only-{tag}-this-w{a.workers}"):
             worst = [max(r for _, r in lv) for lv in zip(*ovr)] if ovr else []
             nan_same = all(ns for lv in ovr for ns, _ in lv)
             print(f"  {nm}: full resolution identical {full}, COG valid {valid}; overviews, "
                   f"largest relative difference per band {['%.2g' % w for w in worst]}"
-                  f" (nodata the same: {nan_same})")
+                  f" (nodata the same: {nan_same}){il}")
 
 
 def main():

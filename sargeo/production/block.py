@@ -233,22 +233,43 @@ def produce_block(job: OrthoJob, out_dir, executor=None, mosaic_path=None,
         report("tiles", done, total)
     seconds["tiles"] = time.perf_counter() - t_start
     # per-scene COGs: all of them, except on resume those already written from tiles that
-    # this run did not compute
+    # this run did not compute; beside them, on the same workers, what the mosaic needs
+    # first (the balance sums, the winner rows): they read the same finished tiles
     t1 = time.perf_counter()
+    items = []
     if write_scenes:
-        items = [(k, out_paths[ids[k]], scene_tags(k) if scene_tags else {})
+        items = [("scene", k, out_paths[ids[k]], scene_tags(k) if scene_tags else {})
                  for k in range(len(ids))
                  if not (resume and remaining[k] == 0 and manifest.outputs.get(ids[k])
                          and Path(out_paths[ids[k]]).exists())]
-        for k in executor.run(_assemble_task, job, items):
-            manifest.outputs[ids[k]] = out_paths[ids[k]]
+    want_mosaic = mosaic_path is not None and not (
+        resume and not todo and manifest.outputs.get("_mosaic") and Path(mosaic_path).exists())
+    if want_mosaic:
+        from . import mosaic as mz
+        mtiles = list(job.grid.tiles(job.options.tile_size))
+        if balance:
+            items += [("stats", t) for t in mtiles]
+        items += [("winners", r) for r in sorted({t.row0 for t in mtiles})
+                  if not (resume and _finished(mz.winner_path(job, r)))]
+    # the largest scene COGs first, so that the small tasks fill the workers' tails
+    items.sort(key=lambda it: (it[0] != "scene",
+                               -job.windows[it[1]].rows * job.windows[it[1]].cols
+                               if it[0] == "scene" else 0))
+    stats = []
+    for kind, r in executor.run(_first_task, job, items):
+        if kind == "scene":
+            manifest.outputs[ids[r]] = out_paths[ids[r]]
             manifest.write()
+        elif kind == "stats":
+            stats += r
     seconds["scene_cogs"] = time.perf_counter() - t1
     gains = None
-    if mosaic_path is not None and not (resume and not todo and manifest.outputs.get("_mosaic")
-                                        and Path(mosaic_path).exists()):
-        gains, secs = _mosaic(job, executor, mosaic_path, feather_px, balance, mosaic_layers,
-                              mosaic_tags, report, resume)
+    if want_mosaic:
+        if balance:
+            gains = mz.solve_gains(len(ids), stats)
+            log.info("gains (dB): %s", ", ".join(f"{i} {g:+.2f}" for i, g in zip(ids, gains)))
+        secs = _mosaic(job, executor, mosaic_path, feather_px, gains, mosaic_layers,
+                       mosaic_tags, report, resume)
         seconds.update(secs)
         manifest.outputs["_mosaic"] = str(mosaic_path)
     manifest.complete = True
@@ -265,43 +286,27 @@ def produce_block(job: OrthoJob, out_dir, executor=None, mosaic_path=None,
                         None if gains is None else [float(g) for g in gains], seconds)
 
 
-def _mosaic(job, executor, mosaic_path, feather_px, balance, mosaic_layers, mosaic_tags,
+def _mosaic(job, executor, mosaic_path, feather_px, gains, mosaic_layers, mosaic_tags,
             report, resume=False):
-    """Gains (with ``balance``), mosaic tiles (on ``resume``, those whose file a killed run
-    finished are kept: scene tiles and gains are the same, so are they), and the mosaic
-    COG."""
+    """The mosaic tiles (on ``resume``, those whose file a killed run finished are kept:
+    scene tiles and gains are the same, so are they; the winner rows are there) and the
+    mosaic COG, built here as the tiles come (row-major as far as they are finished) while
+    the workers compute the others."""
     from ..io.cog import write_cog_from_tiles
+    from ..io.cog_direct import CogBuilder, tile_done
     from . import mosaic as mz
+    from .job import overview_kinds
+    import tempfile
     seconds = {}
     ids = [m.scene.id for m in job.models]
-    t0 = time.perf_counter()
-    mtiles = list(job.grid.tiles(job.options.tile_size))
-    gains = None
-    if balance:
-        stats = []
-        for r in executor.run(_stats_task, job, [(t,) for t in mtiles]):
-            stats += r
-        gains = mz.solve_gains(len(ids), stats)
-        log.info("gains (dB): %s", ", ".join(f"{i} {g:+.2f}" for i, g in zip(ids, gains)))
-        seconds["balance"] = time.perf_counter() - t0
     t1 = time.perf_counter()
+    mtiles = list(job.grid.tiles(job.options.tile_size))
     mdir = Path(job.work_dir) / "mosaic"
     want_source = "source" in mosaic_layers
     items = [(t, feather_px, None if gains is None else tuple(gains), want_source,
               str(mdir / f"r{t.row0:07d}_c{t.col0:07d}.tif")) for t in mtiles]
-    from ..io.cog_direct import tile_done
     todo = [it for it in items if not (resume and tile_done(it[4]))]
     kept = len(items) - len(todo)
-    # first the winner of every pixel, tile by tile; then the tiles, each reading its own
-    # tile of every scene once and its neighbours' winners
-    rows = sorted({t.row0 for t in mtiles})
-    wtodo = [(r,) for r in rows if not (resume and _finished(mz.winner_path(job, r)))]
-    for _ in executor.run(_winner_task, job, wtodo):
-        pass
-    seconds["mosaic_winners"] = time.perf_counter() - t1
-    for n, _ in enumerate(executor.run(_mosaic_task, job, todo), start=kept + 1):
-        report("mosaic", n, len(items))
-    seconds["mosaic_tiles"] = time.perf_counter() - t1 - seconds["mosaic_winners"]
     layout = scene_layout(job, 0)
     desc = list(layout.descriptions[:layout.image_bands])
     if want_source:
@@ -314,18 +319,49 @@ def _mosaic(job, executor, mosaic_path, feather_px, balance, mosaic_layers, mosa
     if gains is not None:
         tags["SARGEO_GAINS_DB"] = json.dumps([round(float(g), 4) for g in gains])
     g = job.grid
-    tiles = [(it[4], t.row0, t.col0, t.rows, t.cols) for it, t in zip(items, mtiles)]
     lay = mz.mosaic_layout(job, want_source)
-    if lay is not None:
-        from ..io.cog_direct import assemble
-        from .job import overview_kinds
-        assemble(mosaic_path, lay, tiles, g.crs.to_wkt(), g.transform, desc,
-                 overview_kinds(job.options, layout.image_bands, len(desc)), tags)
-    else:
-        write_cog_from_tiles(mosaic_path, g.width, g.height, g.crs.to_wkt(), g.transform,
-                             "float32", desc, tiles, job.options.compress, tags)
+    order = sorted(range(len(items)), key=lambda i: (mtiles[i].row0, mtiles[i].col0))
+    pending = {it[4] for it in todo}
+    done = {i for i, it in enumerate(items) if it[4] not in pending}
+    where = {it[4]: i for i, it in enumerate(items)}
+    with tempfile.TemporaryDirectory(prefix=f".{Path(mosaic_path).name}.",
+                                     dir=Path(mosaic_path).parent) as tmpd:
+        cb = None
+        if lay is not None:
+            cb = CogBuilder(lay, overview_kinds(job.options, layout.image_bands, len(desc)),
+                            tmpd)
+        nxt = 0
+
+        def feed():
+            nonlocal nxt
+            while cb is not None and nxt < len(order) and order[nxt] in done:
+                t = mtiles[order[nxt]]
+                cb.add_file(items[order[nxt]][4], t.row0, t.col0, t.rows, t.cols)
+                nxt += 1
+        feed()
+        for n, r in enumerate(executor.run(_mosaic_task, job, todo), start=kept + 1):
+            done.add(where[r["path"]])
+            feed()
+            report("mosaic", n, len(items))
+        feed()
+        seconds["mosaic_tiles"] = time.perf_counter() - t1
+        if cb is not None:
+            cb.finish(mosaic_path, g.crs.to_wkt(), g.transform, desc, tags)
+        else:
+            tiles = [(it[4], t.row0, t.col0, t.rows, t.cols) for it, t in zip(items, mtiles)]
+            write_cog_from_tiles(mosaic_path, g.width, g.height, g.crs.to_wkt(), g.transform,
+                                 "float32", desc, tiles, job.options.compress, tags)
     seconds["mosaic"] = time.perf_counter() - t1
-    return gains, seconds
+    return seconds
+
+
+def _first_task(job, kind, *args):
+    """The tasks after the tiles: a scene COG, a tile's balance sums, a row of winners."""
+    if kind == "scene":
+        return kind, _assemble_task(job, *args)
+    if kind == "stats":
+        return kind, _stats_task(job, *args)
+    return kind, _winner_task(job, *args)
 
 
 def _assemble_task(job, k, path, tags):
@@ -350,7 +386,7 @@ def _winner_task(job, row0):
 
 def _mosaic_task(job, tile, feather_px, gains, want_source, path):
     from .mosaic import mosaic_tile
-    return mosaic_tile(job, tile, feather_px, None if gains is None else np.asarray(gains),
-                       want_source, path)
+    return dict(mosaic_tile(job, tile, feather_px, None if gains is None else np.asarray(gains),
+                            want_source, path), path=path)
 
 

@@ -31,7 +31,7 @@ def _read_region(job, scene_index: int, r0: int, c0: int, rows: int, cols: int, 
     from ..io.cog_direct import raw_path
     w = job.windows[scene_index]
     dtype = np.complex64 if job_dtype(job, scene_index) == "complex64" else np.float32
-    out = np.full((len(bands), rows, cols), np.nan, dtype=dtype)
+    out = None
     for t in w.tiles:
         rr0, rr1 = max(r0, t.row0), min(r0 + rows, t.row0 + t.rows)
         cc0, cc1 = max(c0, t.col0), min(c0 + cols, t.col0 + t.cols)
@@ -48,10 +48,14 @@ def _read_region(job, scene_index: int, r0: int, c0: int, rows: int, cols: int, 
             part = a[sel, rr0 - t.row0:rr1 - t.row0, cc0 - t.col0:cc1 - t.col0]
             if (rr0, rr1, cc0, cc1) == (r0, r0 + rows, c0, c0 + cols):
                 return np.array(part, dtype=dtype)   # the region is this tile's
-            out[:, rr0 - r0:rr1 - r0, cc0 - c0:cc1 - c0] = part
-            continue
-        win = Window(cc0 - t.col0, rr0 - t.row0, cc1 - cc0, rr1 - rr0)
-        out[:, rr0 - r0:rr1 - r0, cc0 - c0:cc1 - c0] = read_tile(path, bands, win)
+        else:
+            win = Window(cc0 - t.col0, rr0 - t.row0, cc1 - cc0, rr1 - rr0)
+            part = read_tile(path, bands, win)
+        if out is None:
+            out = np.full((len(bands), rows, cols), np.nan, dtype=dtype)
+        out[:, rr0 - r0:rr1 - r0, cc0 - c0:cc1 - c0] = part
+    if out is None:
+        out = np.full((len(bands), rows, cols), np.nan, dtype=dtype)
     return out
 
 
@@ -215,9 +219,10 @@ def winner_row(job, row0: int) -> dict:
         idx = scenes_at(job, tile, 0)
         if not idx:
             continue
-        scores = np.stack([_read_region(job, s, tile.row0, tile.col0, tile.rows, tile.cols,
-                                        [job_layout(job, s).count + 1])[0].real
-                           for s in idx]).astype(np.float32)
+        scores = np.empty((len(idx), tile.rows, tile.cols), np.float32)
+        for k, s in enumerate(idx):
+            scores[k] = _read_region(job, s, tile.row0, tile.col0, tile.rows, tile.cols,
+                                     [job_layout(job, s).count + 1])[0].real
         out = np.empty((tile.rows, tile.cols), np.int32)
         mosaic_winners(scores, np.asarray(idx, np.int32), out)   # winners(), compiled
         win[:, c0:c0 + tile.cols] = out
