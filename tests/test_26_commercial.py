@@ -132,8 +132,36 @@ def test_rcm_line_zero_is_the_first_line_time_and_decreasing_order_runs_backward
     assert doc.text("imageReferenceAttributes/rasterAttributes/lineTimeOrdering") == "Decreasing"
     im = scene.image
     assert im.line_interval_s < 0
-    assert abs(im.line_to_time(0) - first) < 1e-9 and abs(im.line_to_time(im.lines - 1) - last) < 1e-9
-    assert im.time_span_s == (last, first)
+    dt = doc.float("imageReferenceAttributes/rasterAttributes/sampledLineSpacingTime")
+    assert abs(im.line_interval_s + dt) < 1e-15
+    # the stated spacing and the last line's time agree to 1.3e-7 s (4e-4 lines) here
+    assert abs(im.line_to_time(0) - first) < 1e-9 and abs(im.line_to_time(im.lines - 1) - last) < 1e-6
+    lo, hi = im.time_span_s
+    assert abs(lo - last) < 1e-6 and hi == im.line_to_time(0)
+
+
+def test_rcm_lines_follow_the_stated_spacing_where_the_last_line_time_disagrees(tmp_path, caplog):
+    """A product whose zeroDopplerTimeLastLine is a line away from first + (n - 1) x
+    sampledLineSpacingTime (as a public RCM-3 spotlight GRD's is, 5e-5 relative): the tie
+    points still land within 0.05 px of each other (by the last line time they would drift by a
+    line across the image), and the disagreement is logged."""
+    def edit(text):
+        dt = float(re.search(r"<sampledLineSpacingTime[^>]*>(.*?)</", text).group(1))
+        last = np.datetime64(re.search(r"<zeroDopplerTimeLastLine>(.*?)Z?</", text).group(1),
+                             "ns")
+        last = last - np.timedelta64(int(round(dt * 1e9)), "ns")     # a line earlier still
+        return re.sub(r"<zeroDopplerTimeLastLine>.*?</",
+                      f"<zeroDopplerTimeLastLine>{np.datetime_as_string(last, unit='ns')}Z</",
+                      text)
+    folder = _copy_rcm(tmp_path, edit)
+    with caplog.at_level("WARNING", logger="sargeo.io.rcm"):
+        scene = read_scene(folder)
+    assert "the stated spacing is used" in caplog.text
+    line, pixel, ecef = _tie_points(folder / "metadata" / "product.xml")
+    proj = make_model(scene, "rd").ground_to_image(ecef)
+    dl, dc = proj.line - line, proj.column - pixel
+    assert np.max(np.abs(dc)) < 0.05, np.max(np.abs(dc))
+    assert np.ptp(dl) < 0.05 and np.max(np.abs(dl)) < 0.2, (dl.min(), dl.max())
 
 
 def _rcm_vectors(folder):

@@ -8,7 +8,8 @@ product.xml is a SCENE. The conventions read here (RCM Product Specification RCM
 
 * zero-Doppler geometry (``bistaticCorrectionApplied`` true: the annotated times are the
   zero-Doppler times); ``zeroDopplerTimeFirstLine`` is the time of image line 0 and
-  ``zeroDopplerTimeLastLine`` of the last line. With ``lineTimeOrdering`` Decreasing line 0 is
+  ``zeroDopplerTimeLastLine`` of the last line; the lines are ``sampledLineSpacingTime``
+  apart (the stated spacing, where the two disagree: the products' tie points follow it). With ``lineTimeOrdering`` Decreasing line 0 is
   the *latest* line: the grid's ``line_interval_s`` is then negative (line l at
   ``t(0) + l * line_interval_s`` as SPEC 1 writes it) and the image stays as it is on disk.
   The epoch is the earlier of the two times;
@@ -42,6 +43,7 @@ product.xml is a SCENE. The conventions read here (RCM Product Specification RCM
 from __future__ import annotations
 
 import logging
+import math
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -250,11 +252,19 @@ def read_scene(path) -> Scene:
         raise InputError(doc.path, sp + "zeroDopplerTimeLastLine",
                          f"a time {'before' if line_order == 'Decreasing' else 'after'} "
                          f"zeroDopplerTimeFirstLine (lineTimeOrdering {line_order})")
-    interval = (t1 - t0) / (lines - 1)
     stated = doc.float(ra + "sampledLineSpacingTime")
-    if abs(abs(interval) - stated) > 1e-6 * stated:
+    if not stated > 0:
+        raise InputError(doc.path, ra + "sampledLineSpacingTime", "a time > 0 s", got=stated)
+    # line l is at zeroDopplerTimeFirstLine + l * sampledLineSpacingTime (signed by the line
+    # ordering): the products' own tie points follow the stated spacing where the last line's
+    # time disagrees with it (a public RCM-3 spotlight GRD, 5e-5 relative, one line over the
+    # image: its tie points spread by 1.2 lines with the first/last times, 0.29 with this)
+    interval = math.copysign(stated, t1 - t0)
+    spanned = (t1 - t0) / (lines - 1)
+    if abs(abs(spanned) - stated) > 1e-6 * stated:
         log.warning("%s: sampledLineSpacingTime %.9g s differs from the first/last line times' "
-                    "%.9g s; the line times are used", doc.path, stated, abs(interval))
+                    "%.9g s (%.3g lines over the image); the stated spacing is used",
+                    doc.path, stated, abs(spanned), (abs(spanned) - stated) * (lines - 1) / stated)
     spacing = doc.float(ra + "sampledPixelSpacing")
     azimuth_px = doc.float(ra + "sampledLineSpacing")
     f0 = doc.float("sourceAttributes/radarParameters/radarCenterFrequency")
