@@ -179,8 +179,6 @@ def main():
         rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         print(f"{grid.width} x {grid.height} output: {dt:.1f} s, peak RSS {rss:.0f} MB")
         return
-    import cv2
-    import rasterio
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         t0 = time.perf_counter()
