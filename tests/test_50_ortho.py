@@ -428,3 +428,46 @@ def test_interpolated_geometry_matches_exact_across_records_and_bursts(tmp_path,
     assert cells > 50000
     assert interpolated >= 0.5 * tiles, "the interpolation must be what is tested"
     assert worst <= 0.01
+
+
+def test_near_range_tiles_stay_interpolated_with_a_finer_node_grid(tmp_path):
+    """A wide airborne swath (near range 3 km, 20,200 columns): the default node step is set
+    for the mid range, and at the near range its interpolation errs by just over 0.01 px;
+    the tile is interpolated again with the node spacing halved (not computed exactly, 30x
+    slower), and every one of its pixels then equals the exact solution within 0.01 px."""
+    from sargeo.geocode import tile as geotile
+    sc = synthetic.airborne_scene(lines=16329, columns=20200, doppler_hz=(-322.0,),
+                                  near_range_m=3000.0, heading_deg=0.0)
+    model = sensors.SensorModel(sc, "rcd")
+    centre = image_to_ground(model, [16329 / 2], [20200 / 2], height=330.0).ecef
+    lon, lat, _ = from_ecef(centre)
+    crs = utm_crs(lon[0], lat[0])
+    x0, y0 = transform_xy(lon, lat, "EPSG:4326", crs)
+    n = 810
+    xx, yy = np.meshgrid(np.arange(n) * 10.0, np.arange(n) * 10.0)
+    h = 330 + 40 * np.sin(xx / 400.0) * np.cos(yy / 300.0)
+    with rasterio.open(tmp_path / "dem.tif", "w", driver="GTiff", width=n, height=n, count=1,
+                       dtype="float32", crs=crs.to_wkt(),
+                       transform=from_origin(float(x0[0]) - n * 5, float(y0[0]) + n * 5,
+                                             10.0, 10.0)) as ds:
+        ds.write(h[None].astype(np.float32))
+    dem = read_dem(tmp_path / "dem.tif")
+    res = 0.5
+    full = geocode.output_grid(model, dem, res)
+    cx = full.transform.c + full.width * res / 2
+    cy = full.transform.f - full.height * res / 2
+    grid = geocode.output_grid(model, dem, res, full.crs,
+                               (cx - 2500.0, cy - 2500.0, cx + 2500.0, cy + 2500.0))
+    tile = geocode.Tile(0, 0, 512, 512)
+    el, ec, _ = geocode.geocode_tile(model, grid, tile, dem)
+    assert np.isfinite(el).all() and ec.max() < 0.15 * sc.image.columns   # the near range
+    step = geocode.node_step(model, grid)
+    _, _, err_default = geotile._interpolated(model, grid, tile, dem, step, 64,
+                                              np.random.default_rng(0))
+    assert 0.01 < err_default < 0.16      # what the retry is for: a few times the tolerance
+    fl, fc, err = geocode.geocode_tile_fast(model, grid, tile, dem)
+    assert 0.0 < err <= 0.01              # interpolated (0 would be the exact fallback)
+    worst = max(np.abs(fl - el).max(), np.abs(fc - ec).max())
+    print(f"default step {step}: checked error {err_default:.4f} px; finer nodes: checked "
+          f"{err:.4f} px, every pixel within {worst:.4f} px of the exact solution")
+    assert worst <= 0.01

@@ -71,13 +71,32 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
     three height levels, bilinear in
     the map and quadratic in height. The interpolation is checked against the exact solution
     at ``checks`` random pixels (and the tile's corners); above ``tolerance_px`` the tile is
-    computed exactly (:func:`geocode_tile`) and the returned error is 0."""
-    from .. import raster_kernels
+    computed exactly (:func:`geocode_tile`) and the returned error is 0. A check that fails
+    by a finite error (the node step was chosen for the scene's mid range: the near range
+    of a wide scene bends more) is first tried again with the node spacing halved, up to
+    twice (the error falls with the square of the spacing), before the exact solution,
+    which costs about 30 interpolated tiles."""
     if step is None:
         step = node_step(model, grid)    # height above the ellipsoid: conservative
-    if min(tile.rows, tile.cols) < 2 * step:
-        line, col, _ = geocode_tile(model, grid, tile, dem)
-        return line, col, 0.0
+    rng = rng or np.random.default_rng(abs(tile.row0 * 7919 + tile.col0))
+    for _ in range(3):
+        if min(tile.rows, tile.cols) < 2 * step:
+            break
+        line, col, err = _interpolated(model, grid, tile, dem, step, checks, rng)
+        if err <= tolerance_px:
+            return line, col, err
+        if not math.isfinite(err) or step <= 2:
+            break
+        step = max(2, step // 2)
+    line, col, _ = geocode_tile(model, grid, tile, dem)
+    return line, col, 0.0
+
+
+def _interpolated(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem, step: int,
+                  checks: int, rng):
+    """(line, column, max checked error in px; inf where the check disagrees on what is
+    imaged, 0 for a tile off the DEM) of ``tile`` interpolated from nodes ``step`` apart."""
+    from .. import raster_kernels
     nr, nc = raster_kernels.node_indices(tile.rows, step), raster_kernels.node_indices(tile.cols, step)
     rr, cc = np.meshgrid(tile.row0 + nr, tile.col0 + nc, indexing="ij")
     x, y = pixel_centres(grid.transform, rr.ravel(), cc.ravel())
@@ -128,7 +147,6 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
         line = np.where(inside, line, np.nan)
         col = np.where(inside, col, np.nan)
     # check against the exact solution
-    rng = rng or np.random.default_rng(abs(tile.row0 * 7919 + tile.col0))
     inside_idx = np.flatnonzero(np.isfinite(line))
     pick = (rng.choice(inside_idx, checks) if inside_idx.size
             else rng.integers(0, line.size, checks))
@@ -155,9 +173,6 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
                 | (np.abs(ec + 0.5) < 0.05) | (np.abs(ec - im.columns + 0.5) < 0.05))
         if not np.all(edge & ex.valid[one]):
             err = np.inf
-    if err > tolerance_px:
-        line, col, _ = geocode_tile(model, grid, tile, dem)
-        return line, col, 0.0
     return line, col, err
 
 
