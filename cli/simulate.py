@@ -42,7 +42,8 @@ def add_arguments(p):
                         "coverage; dengfeng with 4: 1.24 m x 1.0 m pixels, 0.7 G pixels "
                         "for the 99 images)")
     p.add_argument("--overwrite", action="store_true",
-                   help="replace an existing non-empty DIR")
+                   help="replace an existing block that sargeo simulate wrote in DIR (a "
+                        "folder of other files is refused)")
     p.add_argument("--image-area-m", type=positive_float, default=None,
                    help="with --images: render only the pixels that image a square of this "
                         "side at the block centre (zero elsewhere; scenes not seeing it get no "
@@ -57,6 +58,14 @@ def run(args) -> int:
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not args.overwrite:
         raise InputError(args.out, "--out", "a new or empty folder (or --overwrite)",
                          got="a file" if not out.is_dir() else "a folder with files")
+    if args.overwrite and out.exists() and not _is_block(out) and (
+            not out.is_dir() or any(out.iterdir())):
+        # --overwrite replaces a block this command wrote, never a folder of other files
+        # (`--out sample_data --overwrite` deleted the repository's sample data)
+        raise InputError(args.out, "--overwrite", "a block written by sargeo simulate "
+                         "(scenes/ and truth/errors.json) to replace; other files are never "
+                         "deleted: choose a new or empty folder",
+                         got="a file" if not out.is_dir() else "a folder of other files")
     from .common import check_output_folder_name, check_writable_folder
     check_output_folder_name(args.out, "--out")
     check_writable_folder(out.parent if str(out.parent) else Path("."), "--out", args.out)
@@ -90,6 +99,12 @@ def run(args) -> int:
     log.info("%d scenes, %d points, %d measurements written to %s", len(block.scenes),
              len(block.point_ids), block.meas_point.size, args.out)
     return 0
+
+
+def _is_block(folder) -> bool:
+    """Whether ``folder`` is a block that ``sargeo simulate`` wrote (its scenes and its
+    truth's injected errors are there)."""
+    return (folder / "scenes").is_dir() and (folder / "truth" / "errors.json").is_file()
 
 
 def _write_atomically(out, write):

@@ -209,6 +209,15 @@ def test_simulate_refuses_a_used_folder_and_overwrite_replaces_it(tmp_path, caps
     (d / "stale.txt").write_text("old")
     code, _, err = run(capsys, "simulate", "pair", "--out", d)
     one_error(code, err, "--overwrite")
+    # --overwrite never deletes a folder of other files (`--out sample_data --overwrite`
+    # deleted the repository's sample data)
+    code, _, err = run(capsys, "simulate", "pair", "--out", d, "--overwrite")
+    one_error(code, err, "--overwrite")
+    assert (d / "stale.txt").read_text() == "old" and not (d / "dem.tif").exists()
+    (d / "stale.txt").unlink()
+    code, _, err = run(capsys, "simulate", "pair", "--out", d)
+    assert code == 0, err
+    (d / "stale.txt").write_text("old")              # inside a block: replaced with it
     code, _, err = run(capsys, "simulate", "pair", "--out", d, "--overwrite")
     assert code == 0, err
     assert not (d / "stale.txt").exists() and (d / "dem.tif").exists()
