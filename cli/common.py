@@ -180,16 +180,31 @@ def check_orientation_covers(orientation, scenes, source, allow: bool):
     log.warning("%s holds no correction for %s: calibration only", source, names)
 
 
-def load_orientation(path):
+def load_orientation(path, args=None):
+    """The orientation at ``path`` (None without one). With ``args``, ``--model`` is settled
+    against it: left out, it is the orientation's own model (rcd without an orientation);
+    given and different, exit 2 (an orientation applied under another model is a wrong
+    geometry: an rd resection under rcd put a point 2 lines off)."""
     if path is None:
+        if args is not None and getattr(args, "model", None) is None:
+            args.model = "rcd"
         return None
     from sargeo.io.orientation_json import read_orientation
-    return read_orientation(path)
+    o = read_orientation(path)
+    if args is not None:
+        if getattr(args, "model", None) is None:
+            args.model = o.model
+        elif args.model != o.model:
+            from sargeo.errors import InputError
+            raise InputError(path, "model", f"{args.model}, as --model says (this orientation "
+                             f"was estimated with {o.model}: leave --model out or give --model "
+                             f"{o.model})", got=o.model)
+    return o
 
 
 def add_model_args(p, orientation=True):
-    p.add_argument("--model", default="rcd", choices=["rd", "leberl", "rcd", "rcp"],
-                   help="sensor model (default rcd)")
+    p.add_argument("--model", default=None, choices=["rd", "leberl", "rcd", "rcp"],
+                   help="sensor model (default: the --orientation's model, else rcd)")
     if orientation:
         p.add_argument("--orientation", help="sargeo-orientation/1 JSON to apply (from "
                        "'sargeo adjust' or 'sargeo orient --resect')")

@@ -150,8 +150,9 @@ def run(args) -> int:
         raise InputError("SCENES", "(arguments)", "at least one scene file")
     scenes = [load_scene(f) for f in files]
     check_distinct_paths(input_paths(args, files) + raster_inputs(scenes), outputs)
+    orientation = load_orientation(args.orientation, args)     # settles --model
     check_block(scenes, args.model)
-    check_orientation_names(load_orientation(args.orientation), scenes, args.orientation)
+    check_orientation_names(orientation, scenes, args.orientation)
     dem = _read_dem(args, scenes)
     views, skipped = _views(files, scenes, args, dem)
     for s in skipped:

@@ -263,7 +263,7 @@ def _run(args, paths, options, mosaic_layers, remote) -> int:
     check_distinct_paths(input_paths(args, paths) + [(f"image of {p}", r) for p, r in
                                                      zip(paths, rasters)],
                          _outputs(args, scenes))
-    orientation = load_orientation(args.orientation)
+    orientation = load_orientation(args.orientation, args)
     check_orientation_covers(orientation, scenes, args.orientation, args.allow_uncorrected)
     from sargeo.sensors import make_model
     models = [make_model(sc, args.model, orientation) for sc in scenes]

@@ -58,7 +58,7 @@ def run(args) -> int:
     check_output_names([("--out", args.out, "csv")])
     check_output_file(args.out)
     scene = load_scene(args.scene)
-    orientation = load_orientation(args.orientation)
+    orientation = load_orientation(args.orientation, args)
     check_orientation_covers(orientation, [scene], args.orientation, args.allow_uncorrected)
     model = make_model(scene, args.model, orientation)
     if args.to == "image":

@@ -138,7 +138,7 @@ def run(args) -> int:
         raise InputError("--chip", "value", f"a chip inside the image of {args.scene} "
                          f"({im.lines} lines x {im.columns} columns)",
                          got=f"{args.chip[0]}x{args.chip[1]}")
-    orientation = load_orientation(args.orientation)
+    orientation = load_orientation(args.orientation, args)
     check_orientation_covers(orientation, [scene], args.orientation, args.allow_uncorrected)
     model = make_model(scene, args.model, orientation)
     raster = _raster(scene, args.scene, args.raster)

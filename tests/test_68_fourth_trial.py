@@ -1,0 +1,66 @@
+"""Layer 6e: a fourth new user's trial (issue 20, on a fresh clone): an orientation applied
+under another model, --overwrite of a folder of other files, a folder of rasters given as
+--dem that holds an ortho, a point without an image position in orient, an output that
+cannot be replaced."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from sargeo_cli.main import main
+
+from .conftest import ROOT
+
+SAMPLE = ROOT / "sample_data"
+S = SAMPLE / "ortho"
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def one_error(code, err, expect, want=2):
+    assert code == want, err
+    errs = [ln for ln in err.strip().splitlines() if ": error:" in ln]
+    assert len(errs) == 1 and expect in errs[0], err
+    assert "Traceback" not in err and "internal error" not in err
+    return errs[0]
+
+
+def _lines(path):
+    rows = [ln.split(",") for ln in path.read_text().splitlines()[1:]]
+    return np.array([[float(r[1]), float(r[2])] for r in rows])
+
+
+def test_an_orientation_is_applied_under_its_own_model(tmp_path, capsys):
+    """An rd resection projected without --model uses rd (it was applied under rcd, the
+    default: 2 lines off); an explicit other --model is exit 2 naming the file's model."""
+    sc, gcps = SAMPLE / "scene.json", SAMPLE / "gcps.csv"
+    o = tmp_path / "or.json"
+    code, _, err = run(capsys, "orient", sc, "--points", gcps, "--measurements",
+                       SAMPLE / "measurements.csv", "--resect", "--model", "rd",
+                       "--self-calibration", "--json", tmp_path / "r.json",
+                       "--orientation-out", o)
+    assert code == 0, err
+    assert json.loads(o.read_text())["model"] == "rd"
+    base = ["project", sc, "--to", "image", "--points", gcps, "--orientation", o]
+    code, _, err = run(capsys, *base, "--out", tmp_path / "a.csv")
+    assert code == 0, err
+    code, _, err = run(capsys, *base, "--out", tmp_path / "b.csv", "--model", "rd")
+    assert code == 0, err
+    a, b = _lines(tmp_path / "a.csv"), _lines(tmp_path / "b.csv")
+    assert np.abs(a - b).max() < 1e-6                     # px
+    code, _, err = run(capsys, *base, "--out", tmp_path / "c.csv", "--model", "rcd")
+    line = one_error(code, err, "model")
+    assert "rd" in line and str(o) in line
+    assert not (tmp_path / "c.csv").exists()
+    # the same for the ortho of the sample with its (rcd) orientation
+    code, _, err = run(capsys, "ortho", S / "scene.json", "--dem", S / "dem.tif",
+                       "--orientation", S / "orientation.json", "--model", "rd",
+                       "--out", tmp_path / "o.tif")
+    one_error(code, err, "model")
+    assert not (tmp_path / "o.tif").exists()
