@@ -64,3 +64,23 @@ def test_an_orientation_is_applied_under_its_own_model(tmp_path, capsys):
                        "--out", tmp_path / "o.tif")
     one_error(code, err, "model")
     assert not (tmp_path / "o.tif").exists()
+
+
+def test_a_sargeo_ortho_is_no_dem(tmp_path, capsys):
+    """A folder given as --dem that also holds an earlier ortho (which sorts first) used its
+    amplitudes as heights, exit 0; now exit 2 naming the ortho, nothing written."""
+    d = tmp_path / "d"
+    d.mkdir()
+    shutil.copy(S / "dem.tif", d / "dem.tif")
+    code, _, err = run(capsys, "ortho", S / "scene.json", "--dem", S / "dem.tif",
+                       "--orientation", S / "orientation.json", "--out", d / "a_ortho.tif")
+    assert code == 0, err
+    out = tmp_path / "o.tif"
+    code, _, err = run(capsys, "ortho", S / "scene.json", "--dem", d,
+                       "--orientation", S / "orientation.json", "--out", out)
+    line = one_error(code, err, "a_ortho.tif")
+    assert "SARGEO_SCENE" in line and not out.exists()
+    code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "ground",
+                       "--points", SAMPLE / "measurements.csv", "--dem", d / "a_ortho.tif",
+                       "--out", tmp_path / "g.csv")
+    one_error(code, err, "a DEM")

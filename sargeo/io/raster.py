@@ -204,6 +204,7 @@ def read_dem(path, geoid_offset_m: float = 0.0, geoid=None, bounds=None,
             except rasterio.errors.RasterioIOError as exc:
                 raise InputError(p, "(file)", "a readable raster (GeoTIFF, VRT)",
                                  got=str(exc).split("\n")[0]) from None
+            _refuse_non_dem(datasets[-1], p)
         crs = _dem_crs(datasets)
         from ..geoid import horizontal_part, vertical_datum
         declared = vertical_datum(crs, label) if vertical == "auto" and geoid is None else None
@@ -234,6 +235,20 @@ def read_dem(path, geoid_offset_m: float = 0.0, geoid=None, bounds=None,
         n = undulation_on_raster(transform, crs, data.shape[0], data.shape[1], declared)
         data = data * declared.unit_m + n
     return Dem(data, transform, crs, label, geoid_offset_m)
+
+
+def _refuse_non_dem(ds, path):
+    """InputError for a raster that is no DEM: a sargeo ortho or mosaic (its tags say so: a
+    folder given as --dem that also held an ortho used its amplitudes as heights) or a
+    complex image."""
+    tags = ds.tags()
+    if "SARGEO_SCENE" in tags or "SARGEO_SOURCES" in tags:
+        what = (f"an ortho of scene {tags['SARGEO_SCENE']}" if "SARGEO_SCENE" in tags
+                else "a sargeo mosaic")
+        raise InputError(path, "SARGEO_SCENE tag", "a DEM (heights), not a sargeo output; "
+                         "keep orthos out of a --dem folder", got=what)
+    if str(ds.dtypes[0]).startswith("complex"):
+        raise InputError(path, "band 1", "a DEM of real heights", got=ds.dtypes[0])
 
 
 def _dem_crs(datasets) -> pyproj.CRS:
