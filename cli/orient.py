@@ -91,8 +91,14 @@ def run(args) -> int:
         log.error("no point has an image position%s", likely_cause(xyz, crs, pos))
         return 1
     if not seen.all():
-        log.warning("%d of %d points have no image position (their residuals are empty)",
-                    int(np.sum(~seen)), len(seen))
+        # left out of the residuals' RMS and of the resection: one bad point does not spoil
+        # the batch (its v_y was infinite, the RMS NaN)
+        bad = [i for i, s in zip(ids, seen) if not s]
+        log.warning("%d of %d points have no image position and are left out: %s%s",
+                    len(bad), len(seen), ", ".join(bad[:10]), " ..." if len(bad) > 10 else "")
+        ids = [i for i, s in zip(ids, seen) if s]
+        ecef, line, column = ecef[seen], line[seen], column[seen]
+        keep = [k for k, s in zip(keep, seen) if s]
     report = {"scene": scene.id, "models": {}}
     for m in models:
         if m == "rcp" and scene.attitude is None:
@@ -124,9 +130,12 @@ def run(args) -> int:
                  r["rms_y"] or float("nan"))
     if args.resect:
         r = report["resection"]
+        def num(v):
+            return float("nan") if v is None else v
         log.info("resection (%s): rms v_x %.3f -> %.3f px, v_y %.3f -> %.3f px, sigma0 %.3f",
-                 args.model, r["before"]["rms_x"], r["after"]["rms_x"], r["before"]["rms_y"],
-                 r["after"]["rms_y"], r["sigma0"])
+                 args.model, *map(num, (r["before"]["rms_x"], r["after"]["rms_x"],
+                                        r["before"]["rms_y"], r["after"]["rms_y"],
+                                        r["sigma0"])))
         log.info("resection: %d image observations, %d unknowns (%.1f determined by the "
                  "GCPs, the rest by the POS priors)%s", r["observations"]["image"],
                  r["unknowns"], r["unknowns_determined_by_gcps"],

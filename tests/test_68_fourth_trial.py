@@ -84,3 +84,28 @@ def test_a_sargeo_ortho_is_no_dem(tmp_path, capsys):
                        "--points", SAMPLE / "measurements.csv", "--dem", d / "a_ortho.tif",
                        "--out", tmp_path / "g.csv")
     one_error(code, err, "a DEM")
+
+
+def test_orient_leaves_out_a_point_without_image_position(tmp_path, capsys):
+    """One GCP that no model places (latitude 95) among the sample's: named in a warning and
+    left out; the residuals' RMS and the resection are those of the other points (the RMS
+    was NaN and the log line a 'Logging error' traceback)."""
+    sc = SAMPLE / "scene.json"
+    g, m = tmp_path / "g.csv", tmp_path / "m.csv"
+    g.write_text((SAMPLE / "gcps.csv").read_text() + "PX,113.04,95,400,0.05,0.05,0.08\n")
+    m.write_text((SAMPLE / "measurements.csv").read_text() + "PX,E1-03,100,100,0.5\n")
+    reports = []
+    for pts, meas, name in ((SAMPLE / "gcps.csv", SAMPLE / "measurements.csv", "a"),
+                            (g, m, "b")):
+        code, _, err = run(capsys, "orient", sc, "--points", pts, "--measurements", meas,
+                           "--resect", "--json", tmp_path / f"{name}.json",
+                           "--orientation-out", tmp_path / f"{name}o.json")
+        assert code == 0, err
+        assert "Traceback" not in err and "Logging error" not in err and " nan " not in err
+        reports.append(json.loads((tmp_path / f"{name}.json").read_text()))
+    assert "PX" in err and "left out" in err
+    a, b = reports
+    for mdl in a["models"]:
+        assert b["models"][mdl]["rms_y"] == pytest.approx(a["models"][mdl]["rms_y"], abs=1e-9)
+    assert b["resection"]["after"]["rms_y"] == pytest.approx(a["resection"]["after"]["rms_y"],
+                                                             abs=1e-6)
