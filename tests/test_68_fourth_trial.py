@@ -109,3 +109,22 @@ def test_orient_leaves_out_a_point_without_image_position(tmp_path, capsys):
         assert b["models"][mdl]["rms_y"] == pytest.approx(a["models"][mdl]["rms_y"], abs=1e-9)
     assert b["resection"]["after"]["rms_y"] == pytest.approx(a["resection"]["after"]["rms_y"],
                                                              abs=1e-6)
+
+
+def test_an_output_that_cannot_be_replaced_is_one_line(tmp_path, capsys, monkeypatch):
+    """The rename over an existing output fails (an immutable file: EPERM): exit 2 naming
+    the output, not an internal error, and no temporary left."""
+    import os
+    out = tmp_path / "img.csv"
+    out.write_text("keep\n")
+    real = os.replace
+
+    def refuse(src, dst):
+        if str(dst) == str(out):
+            raise PermissionError(1, "Operation not permitted")
+        return real(src, dst)
+    monkeypatch.setattr(os, "replace", refuse)
+    code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "image", "--points",
+                       SAMPLE / "gcps.csv", "--out", out)
+    one_error(code, err, str(out))
+    assert out.read_text() == "keep\n" and [p.name for p in tmp_path.iterdir()] == ["img.csv"]

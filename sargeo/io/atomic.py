@@ -72,7 +72,12 @@ def atomic_path(path, suffix: str = ""):
     try:
         yield Path(tmp)
         raise_if_interrupted()
-        os.replace(tmp, path)
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:     # an immutable or otherwise unreplaceable existing file
+            from ..errors import InputError
+            raise InputError(path, "(file)", "an output that can be written or replaced",
+                             got=exc.strerror or type(exc).__name__) from None
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
