@@ -89,9 +89,18 @@ def run(args) -> int:
         return 0
     if args.height is None and args.dem is None:
         raise InputError("--to ground", "--height/--dem", "one of --height H or --dem DEM")
-    meas = read_measurements(args.points).for_scene(scene.id)
+    every = read_measurements(args.points)
+    meas = every.for_scene(scene.id)
     if not meas.point_ids:
         raise InputError(args.points, "scene_id", f"rows of scene '{scene.id}'")
+    if len(every.point_ids) > len(meas.point_ids):
+        log.warning("%d rows of other scenes than %s skipped",
+                    len(every.point_ids) - len(meas.point_ids), scene.id)
+    outside = ~scene.image.contains(meas.line, meas.column)
+    if outside.any():      # still solved (the model extends beyond the image), but said
+        log.warning("%d of %d points lie outside the image extent (%d lines x %d columns): "
+                    "%s", int(outside.sum()), len(meas.point_ids), scene.image.lines,
+                    scene.image.columns, _ids(meas.point_ids, outside))
     dem = None
     if args.dem:
         from sargeo.geocode import dem_window

@@ -128,3 +128,22 @@ def test_an_output_that_cannot_be_replaced_is_one_line(tmp_path, capsys, monkeyp
                        SAMPLE / "gcps.csv", "--out", out)
     one_error(code, err, str(out))
     assert out.read_text() == "keep\n" and [p.name for p in tmp_path.iterdir()] == ["img.csv"]
+
+
+def test_project_to_ground_names_points_outside_the_image_and_other_scenes(tmp_path,
+                                                                          capsys):
+    """A (line, column) beyond the image (column 1e7 of 20000: 2500 km away) is solved but
+    named in a warning, as --to image does; rows of other scenes are counted, not dropped
+    silently; the batch is written."""
+    m = tmp_path / "m.csv"
+    m.write_text((SAMPLE / "measurements.csv").read_text() + "FARC,E1-03,100,1e7,0.5\n"
+                 "OTHER,XX-99,100,100,0.5\n")
+    out = tmp_path / "g.csv"
+    code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "ground", "--points",
+                       m, "--height", 300, "--out", out)
+    assert code == 0, err
+    warn = [ln for ln in err.splitlines() if "warning" in ln]
+    assert any("outside the image" in ln and "FARC" in ln for ln in warn), err
+    assert any("1 rows of other scenes" in ln for ln in warn), err
+    n = len((SAMPLE / "measurements.csv").read_text().splitlines()) - 1
+    assert len(out.read_text().splitlines()) == 1 + n + 1
