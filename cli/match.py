@@ -63,9 +63,13 @@ def _check_spacing(spacing, views, dem):
     of work, otherwise)."""
     from sargeo.errors import InputError
     from sargeo.match import MAX_GRID_NODES, grid_extent, grid_nodes
+    w, h = grid_extent(views, dem)
+    if spacing > max(w, h):
+        # no node could fall in an overlap: it was answered "scenes that overlap on the DEM"
+        raise InputError("--spacing", "value", f"a spacing below the block's extent "
+                         f"({w / 1e3:.3g} x {h / 1e3:.3g} km)", got=spacing)
     if grid_nodes(views, dem, spacing) <= MAX_GRID_NODES:
         return
-    w, h = grid_extent(views, dem)
     least = max(math.sqrt(w * h / MAX_GRID_NODES), max(w, h) / MAX_GRID_NODES, 1e-6)
     while grid_nodes(views, dem, least) > MAX_GRID_NODES:
         least *= 1.01
@@ -186,7 +190,9 @@ def run(args) -> int:
             log.warning("scene %s overlaps no other scene (with room for a template): not "
                         "matched", v.id)
     if len(cand.ids) == 0:
-        raise InputError("SCENES", "footprint", "scenes that overlap on the DEM")
+        raise InputError("SCENES", "footprint", "scenes that overlap on the DEM (and a "
+                         f"--spacing fine enough for nodes in their overlaps: {args.spacing:g}"
+                         " m given)")
     seconds = time.perf_counter() - t0
     rows = [(cand.ids[p], ids[s], ln, co, sg) for p, s, ln, co, sg in
             zip(res.meas_point, res.meas_view, res.meas_line, res.meas_column, res.meas_sigma)]

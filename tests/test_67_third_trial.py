@@ -123,6 +123,11 @@ def test_a_match_spacing_that_makes_too_many_candidates_is_refused(pair, tmp_pat
         # the pair overlaps on some 0.5 x 0.7 km: a 1e6-node grid there is about 0.6 m
         assert 0.3e3 < w < 1e3 and 0.3e3 < h < 1e3, line
         assert 0.99 < least / np.sqrt(w * h / 1e6) < 1.1, line
+    # a spacing beyond the block's extent: named as such (it was "scenes that overlap")
+    code, _, err = run(capsys, "match", pair / "scenes", "--dem", pair / "dem.tif", "--out",
+                       tmp_path / "t.csv", "--spacing", "1e9")
+    line = one_error(code, err, "--spacing")
+    assert "below the block's extent" in line, line
     assert not list(tmp_path.iterdir()), "nothing written"
 
 
