@@ -5,6 +5,9 @@ each model, and with --resect the least-squares estimation of the scene's Eq. 16
   sargeo orient SCENE --points ground.csv --measurements image.csv
                 [--models leberl,rd,rcp,rcd] [--resect [--model rcd] [--self-calibration]
                 --orientation-out O.json] --json OUT
+
+Exit 0 when done, 1 when the resection did not converge (its outputs are written, the
+report says so, as for `sargeo adjust`), 2 on bad input.
 """
 
 from __future__ import annotations
@@ -141,6 +144,8 @@ def run(args) -> int:
                  r["unknowns"], r["unknowns_determined_by_gcps"],
                  f"; fixed by the priors: {', '.join(r['fixed_by_priors'])}"
                  if r["fixed_by_priors"] else "")
+        if not res:
+            return 1       # as adjust: written, and said in the exit code
     return 0
 
 

@@ -147,3 +147,18 @@ def test_project_to_ground_names_points_outside_the_image_and_other_scenes(tmp_p
     assert any("1 rows of other scenes" in ln for ln in warn), err
     n = len((SAMPLE / "measurements.csv").read_text().splitlines()) - 1
     assert len(out.read_text().splitlines()) == 1 + n + 1
+
+
+def test_a_resection_that_does_not_converge_is_exit_1(tmp_path, capsys, monkeypatch):
+    """As adjust: the outputs are written, the report says converged false, the exit code
+    is 1 (it was 0 after the warning)."""
+    import sargeo.resection as rs
+    real = rs.resect
+    monkeypatch.setattr(rs, "resect", lambda *a, **k: real(*a, **{**k, "maxiter": 1}))
+    code, _, err = run(capsys, "orient", SAMPLE / "scene.json", "--points",
+                       SAMPLE / "gcps.csv", "--measurements", SAMPLE / "measurements.csv",
+                       "--resect", "--json", tmp_path / "r.json",
+                       "--orientation-out", tmp_path / "o.json")
+    assert code == 1, err
+    assert "did not converge" in err and "Traceback" not in err
+    assert json.loads((tmp_path / "r.json").read_text())["resection"]["converged"] is False
