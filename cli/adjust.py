@@ -9,7 +9,8 @@
 
 SCENES are scene files (or folders of them). Points of --points named by --control are ground
 control; the other known points that are measured become check points. Exit 0 when the
-adjustment converged, 1 when it did not (the report says why), 2 on bad input.
+adjustment converged, 1 when it did not (the report says why) or broke down numerically (no
+outputs then), 2 on bad input.
 """
 
 from __future__ import annotations
@@ -100,7 +101,13 @@ def run(args) -> int:
 
     def progress(it, cost, phase):
         log.info("iteration %2d  %-28s weighted sum of squares %.6g", it, phase, cost)
-    result = adjust(problem, opts, progress)
+    from sargeo.errors import NumericalError
+    try:
+        result = adjust(problem, opts, progress)
+    except NumericalError as exc:
+        # a failed solution, as one that does not converge (exit 1); there is none to write
+        log.error("%s", exc)
+        return 1
     from sargeo.adjustment import CONVERGED
     if result.converged:
         log.info("converged after %d iterations: %s", result.iterations, CONVERGED)

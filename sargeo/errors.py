@@ -38,6 +38,11 @@ class SolverError(SargeoError):
     """A numerical problem that cannot be solved as posed (rank deficiency, divergence)."""
 
 
+class NumericalError(SolverError):
+    """A solution that broke down numerically (a factorisation or eigen decomposition that
+    failed): the run failed, as one that does not converge does."""
+
+
 
 # -- Ctrl-C that must not be lost -----------------------------------------------------------
 _INTERRUPTED = threading.Event()

@@ -103,6 +103,8 @@ def adjustment_report(problem: BlockProblem, result: AdjustmentResult,
     measurements with their residuals."""
     p = problem
     act = ~result.rejected & result.used_points[p.meas_point] & np.isfinite(result.v_x)
+    if result.outside is not None:
+        act &= ~result.outside
     known = np.isfinite(p.known_ecef[:, 0])
     chk = known & ~p.control & result.used_points
     ctl = p.control & result.used_points
@@ -122,6 +124,13 @@ def adjustment_report(problem: BlockProblem, result: AdjustmentResult,
                         "scene_id": p.scenes[p.meas_scene[k]].id,
                         "line_px": float(result.v_x[k]), "column_px": float(result.v_y[k])}
                        for k in np.flatnonzero(result.rejected)]
+    if result.outside is not None and result.outside.any():
+        # measurements left out: outside their image or not finite
+        rep["outside_image"] = [{"point_id": p.point_ids[p.meas_point[k]],
+                                 "scene_id": p.scenes[p.meas_scene[k]].id,
+                                 "line": float(p.meas_line[k]),
+                                 "column": float(p.meas_column[k])}
+                                for k in np.flatnonzero(result.outside)]
     rep["unused_points"] = int((~result.used_points).sum())
     return rep
 
@@ -135,7 +144,9 @@ def summary_table(rep: dict) -> str:
              f"  sigma0 {rep['sigma0']:.3f}  redundancy {rep['redundancy']}",
              f"image residuals rms: line {rep['image_residuals']['rms_line_px']:.3f} px, "
              f"column {rep['image_residuals']['rms_column_px']:.3f} px;  "
-             f"rejected {len(rep['rejected'])}",
+             f"rejected {len(rep['rejected'])}"
+             + (f", outside the image {len(rep['outside_image'])}"
+                if rep.get("outside_image") else ""),
              f"{'':10}{'count':>7}{'rms plane m':>13}{'rms height m':>14}{'max plane m':>13}"
              f"{'max height m':>14}"]
     for name in ("control", "check"):

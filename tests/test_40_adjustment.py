@@ -201,3 +201,125 @@ def test_batched_linearisation_equals_the_scene_by_scene_models(model, selfcal):
         assert batched._batch and not by_scene._batch
         for g, r in zip(got, ref):
             np.testing.assert_allclose(g, r, rtol=1e-10, atol=1e-12 * np.nanmax(np.abs(r)))
+
+
+# -- gross errors: far-off, swapped and outside-image measurements ------------------------------
+GROSS_OPTS = adjustment.AdjustmentOptions()
+
+
+def _two_gcps(b):
+    ids = list(b.point_ids)
+    return [ids[k] for k in np.flatnonzero(b.known)[[0, 8]]]
+
+
+def _gross_problem(b, change):
+    """The block's problem from two GCPs, with ``change(line, column)`` applied to copies of
+    the measurement arrays; its point id, scene id of the changed ray."""
+    line, col = b.meas_line.copy(), b.meas_column.copy()
+    k = change(line, col)
+    prob = problem_of(b, "5", meas=(b.meas_point, b.meas_scene, line, col))
+    ctrl = np.isin(b.point_ids, _two_gcps(b))
+    from dataclasses import replace
+    return replace(prob, control=ctrl), k
+
+
+def _tie_ray(b, n_rays):
+    """The first ray of the first tie point with ``n_rays`` rays."""
+    counts = np.bincount(b.meas_point, minlength=len(b.point_ids))
+    pi = np.flatnonzero(~b.known & (counts == n_rays))[0]
+    return int(np.flatnonzero(b.meas_point == pi)[0])
+
+
+def _check_rms(b, res):
+    chk = b.known & ~np.isin(b.point_ids, _two_gcps(b)) & res.used_points
+    return np.sqrt(np.mean(enu_errors(b, res, chk) ** 2, axis=0)), int(chk.sum())
+
+
+@pytest.fixture(scope="module")
+def gross_clean():
+    b = simulate.simulate_block(simulate.preset("small", blunder_fraction=0.03), seed=0)
+    prob, _ = _gross_problem(b, lambda line, col: None)
+    res = adjustment.adjust(prob, GROSS_OPTS)
+    assert res.converged
+    return b, res
+
+
+def _assert_gross_handled(b, res, clean, k, mask):
+    assert res.converged, res.reason
+    assert mask[k], "the bad ray is not named"
+    # the clean block's rejections stay what they were, the bad ray aside
+    others = np.ones(mask.size, dtype=bool)
+    others[k] = False
+    assert np.sum(res.rejected[others] != clean.rejected[others]) <= 2
+    rms, n = _check_rms(b, res)
+    rms_c, n_c = _check_rms(b, clean)
+    assert n == n_c >= 15
+    # within 20 % of the clean block's check RMS per ENU axis, or 3 cm
+    assert np.all(rms <= np.maximum(1.2 * rms_c, rms_c + 0.03)), (rms, rms_c)
+
+
+@pytest.mark.parametrize("kind", ["far-off", "swapped"])
+def test_gross_blunder_inside_the_image_is_rejected_before_it_drags_the_solution(
+        gross_clean, kind, caplog):
+    """One ray thousands of pixels off (inside the image) or with its line and column
+    swapped: least squares started with it did not converge (sigma0 79, check RMS 122 m, no
+    rejection at all); now the POS-geometry pre-screen rejects it, named in the log and in
+    ``rejected``."""
+    b, clean = gross_clean
+    k0 = _tie_ray(b, 4)
+
+    def change(line, col):
+        if kind == "far-off":
+            line[k0], col[k0] = 3000.0, 5000.0
+        else:
+            line[k0], col[k0] = col[k0], line[k0]
+        return k0
+    prob, k = _gross_problem(b, change)
+    sc = b.scenes[b.meas_scene[k]]
+    assert sc.image.contains(prob.meas_line[k], prob.meas_column[k], margin=0.0)
+    assert abs(prob.meas_line[k] - b.meas_line[k]) + abs(prob.meas_column[k]
+                                                         - b.meas_column[k]) > 1000
+    with caplog.at_level("WARNING", logger="sargeo.adjustment"):
+        res = adjustment.adjust(prob, GROSS_OPTS)
+    _assert_gross_handled(b, res, clean, k, res.rejected)
+    assert f"{b.point_ids[b.meas_point[k]]} in {sc.id}" in caplog.text
+
+
+@pytest.mark.parametrize("where", [(2357.0, None), (1e5, 1e5), (-5000.0, 100.0),
+                                   (np.nan, 100.0)], ids=["below", "far", "before", "nan"])
+def test_measurement_outside_its_image_is_left_out_and_named(gross_clean, where, caplog):
+    """A ray beyond its image (or not finite) is not used: one warning names it and the
+    result marks it in ``outside``; the rest of the block adjusts as without it (it was
+    accepted without comment, or the initial intersection failed with LinAlgError)."""
+    b, clean = gross_clean
+    k0 = _tie_ray(b, 6)
+
+    def change(line, col):
+        sc = b.scenes[b.meas_scene[k0]]
+        dl, c = where
+        line[k0] = sc.image.lines - 1 + dl if dl == 2357.0 else dl
+        if c is not None:
+            col[k0] = c
+        return k0
+    prob, k = _gross_problem(b, change)
+    with caplog.at_level("WARNING", logger="sargeo.adjustment"):
+        res = adjustment.adjust(prob, GROSS_OPTS)
+    assert res.outside is not None and np.flatnonzero(res.outside).tolist() == [k]
+    assert not res.rejected[k]
+    _assert_gross_handled(b, res, clean, k, res.outside)
+    sc = b.scenes[b.meas_scene[k]]
+    assert "outside their image" in caplog.text
+    assert f"{b.point_ids[b.meas_point[k]]} in {sc.id}" in caplog.text
+
+
+def test_numerical_breakdown_is_a_solver_error(block, monkeypatch):
+    """A LinAlgError inside the adjuster is a NumericalError (a SolverError: the CLI's
+    failed solution, exit 1), not an internal error."""
+    from sargeo.adjustment import run
+    from sargeo.errors import NumericalError
+
+    def broken(*a, **k):
+        raise np.linalg.LinAlgError("Eigenvalues did not converge")
+    monkeypatch.setattr(run, "_weak_points", broken)
+    with pytest.raises(NumericalError, match="failed numerically.*Eigenvalues"):
+        adjustment.adjust(problem_of(block), GROSS_OPTS)

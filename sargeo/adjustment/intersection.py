@@ -28,10 +28,12 @@ def pos_intersection(problem: BlockProblem, opts: AdjustmentOptions = Adjustment
 
 
 def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, height=None,
-                   iterations: int = 4, solver: Optional["_Solver"] = None) -> np.ndarray:
+                   iterations: int = 4, solver: Optional["_Solver"] = None,
+                   usable: Optional[np.ndarray] = None) -> np.ndarray:
     """Initial coordinates: published ones for known points; for the others one ray to a
     height (mean of the known heights) refined by multi-image intersection with the POS
-    orientation (``solver``: the problem's solver, to reuse its models)."""
+    orientation (``solver``: the problem's solver, to reuse its models; ``usable``: mask of
+    the measurements to intersect from, all when None)."""
     lay = _Layout(problem, opts)
     x = np.zeros(lay.n) if x is None else x
     pts = problem.known_ecef.copy()
@@ -40,7 +42,10 @@ def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, heigh
         kh = geodetic(problem.known_ecef[~unknown])[:, 2] if (~unknown).any() else np.array([0.0])
         height = float(np.mean(kh))
     # each unknown point's first measurement: one ray to the height
-    pis, first = np.unique(problem.meas_point, return_index=True)
+    rays = (np.arange(problem.meas_point.size) if usable is None
+            else np.flatnonzero(usable))
+    pis, first = np.unique(problem.meas_point[rays], return_index=True)
+    first = rays[first]
     keep = unknown[pis]
     pis, first = pis[keep], first[keep]
     scene_of = problem.meas_scene[first]
@@ -56,6 +61,8 @@ def initial_points(problem: BlockProblem, opts: AdjustmentOptions, x=None, heigh
     # taken back and the point left where it was
     solver = solver or _Solver(problem, opts)
     active = unknown[problem.meas_point] & np.isfinite(pts[problem.meas_point, 0])
+    if usable is not None:
+        active &= usable
     prev, prev_cost = None, None
     n_p = len(pts)
     for it in range(iterations + 1):

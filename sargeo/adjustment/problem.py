@@ -73,6 +73,8 @@ class AdjustmentResult:
     converged: bool
     reason: str
     statistics: dict = field(default_factory=dict)
+    #: measurements left out because they lie outside their image or are not finite
+    outside: Optional[np.ndarray] = None
 
     def __bool__(self) -> bool:
         return self.converged

@@ -41,15 +41,17 @@ def _residuals_at(solver, x, ks, xyz):
     return vx, vy, jp
 
 
-def _one_line(p: BlockProblem, used) -> np.ndarray:
-    """Points (not control) whose rays all come from one line of flight (one strip): their
-    range circles share an axis, so the height is undetermined."""
+def _one_line(p: BlockProblem, used, rays=None) -> np.ndarray:
+    """Points (not control) whose rays (those of the mask ``rays``, all when None) all come
+    from one line of flight (one strip): their range circles share an axis, so the height is
+    undetermined."""
     line_of = {}
     line_idx = np.array([line_of.setdefault(s.strip or s.id, len(line_of)) for s in p.scenes])
-    lines = line_idx[p.meas_scene]
+    keep = np.arange(p.meas_point.size) if rays is None else np.flatnonzero(rays)
+    lines = line_idx[p.meas_scene[keep]]
     n_p = len(p.point_ids)
-    order = np.argsort(p.meas_point, kind="stable")
-    mp, ln = p.meas_point[order], lines[order]
+    order = np.argsort(p.meas_point[keep], kind="stable")
+    mp, ln = p.meas_point[keep][order], lines[order]
     first_of = np.full(n_p, -1)
     starts = np.flatnonzero(np.r_[True, mp[1:] != mp[:-1]])
     first_of[mp[starts]] = ln[starts]
@@ -67,9 +69,14 @@ def _weak_points(solver, x, pts, active, used, limit=1e-8):
                                  np.ascontiguousarray(p.meas_point[a]), len(pts))
     if solver.ctrl_idx.size:
         v[solver.ctrl_idx] += solver.wg
-    ev = np.linalg.eigvalsh(v[used])
+    vu = v[used]
+    # a point whose partials are not finite (its rays miss the model's domain) is weak:
+    # eigvalsh of a NaN matrix fails ("Eigenvalues did not converge")
+    bad = ~np.isfinite(vu).all(axis=(1, 2))
+    vu[bad] = 0.0
+    ev = np.linalg.eigvalsh(vu)
     weak = np.zeros(len(pts), dtype=bool)
-    weak[np.flatnonzero(used)] = ev[:, 0] <= limit * np.maximum(ev[:, 2], 1e-300)
+    weak[np.flatnonzero(used)] = bad | (ev[:, 0] <= limit * np.maximum(ev[:, 2], 1e-300))
     return weak
 
 

@@ -16,6 +16,14 @@ from .report import _residuals_at
 log = logging.getLogger(__name__)
 
 
+def _ray_names(p, rays, n: int = 8) -> str:
+    """'point in scene (line, column)' for the first ``n`` rays, and how many more."""
+    names = [f"{p.point_ids[p.meas_point[k]]} in {p.scenes[p.meas_scene[k]].id} "
+             f"(line {p.meas_line[k]:.1f}, column {p.meas_column[k]:.1f})" for k in rays[:n]]
+    more = len(rays) - n
+    return ", ".join(names) + (f" and {more} more" if more > 0 else "")
+
+
 def _leave_one_out(solver, x, pts, active, flagged, norm, iterations=5):
     """For each flagged point, the active ray whose removal minimises the weighted residual sum
     of the remaining rays, with the point intersected again from them (orientation fixed).
@@ -70,12 +78,83 @@ def _leave_one_out(solver, x, pts, active, flagged, norm, iterations=5):
     return np.array(worst, dtype=int)
 
 
+#: a ray is a gross error before the adjustment when its residual at the POS geometry, net of
+#: its scene's median (the POS's common offset), exceeds ``GROSS_SIGMAS`` robust sigmas of all
+#: rays, ``GROSS_MIN_SIGMAS`` of its own a-priori sigmas and ``GROSS_PRIOR`` times what the POS
+#: prior lets the ray move. The floor leaves what is not gross to the rejection rounds: at
+#: known points the rays show an unmodelled systematic error (a 9.2 px range delay without
+#: self-calibration, 17 px there) that is no blunder
+GROSS_SIGMAS = 20.0
+GROSS_MIN_SIGMAS = 100.0
+GROSS_PRIOR = 3.0
+
+
+def _gross_rays(solver, x, pts, active):
+    """Rays that no orientation the POS prior allows can explain, from the residuals at the
+    initial (POS) geometry: ``(mask, excess)``, ``excess`` each ray's residual over its limit
+    (> 1: gross; the limits: :data:`GROSS_SIGMAS`). Per scene the median residual goes first
+    (the POS error moves a scene's rays alike); the scale is the block's robust sigma (1.4826
+    MAD, at least 1) of what is left; the prior's reach is the ray's 1-sigma image motion under the unknowns' prior
+    sigmas, each taken alone (an overestimate, so that only gross errors pass). Least-squares
+    iterations started with such a ray are dragged by it before any rejection can act."""
+    p, lay = solver.p, solver.lay
+    m = p.meas_point.size
+    vx, vy, jo, _, cols = solver.linearise(x, pts, active, np.ones(m), True)
+    v = np.stack([vx, vy], 1)
+    a = active & np.isfinite(v).all(1)
+    excess = np.zeros(m)
+    if a.sum() < 10:
+        return np.zeros(m, dtype=bool), excess
+    off = np.zeros((m, 2))
+    for s in np.unique(p.meas_scene[a]):
+        sel = a & (p.meas_scene == s)
+        off[sel] = np.median(v[sel], axis=0)
+    d = np.abs(v - off)
+    scale = max(1.4826 * float(np.median((d / p.meas_sigma[:, None])[a])), 1.0)
+    sd = lay.prior_sd[cols] if cols.size else np.zeros((m, 0))
+    reach = np.sqrt(np.sum((jo * sd[:, None, :]) ** 2, axis=2))
+    limit = np.maximum(max(GROSS_SIGMAS * scale, GROSS_MIN_SIGMAS) * p.meas_sigma[:, None],
+                       GROSS_PRIOR * reach)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        excess[a] = np.max(d[a] / limit[a], axis=1)
+    excess[~np.isfinite(excess)] = 0.0
+    return a & (excess > 1.0), excess
+
+
 class _RobustRounds:
     """The robust stages of an adjustment run (mixed into :class:`sargeo.adjustment.run._Run`):
     the robust sigma0, systematic-error patterns, rejection rounds by normalized residual and
     the re-admission of measurements that fit again."""
 
     # -- robust rounds --------------------------------------------------------------------------
+    def prescreen(self, pts, intersect, rounds: int = 3):
+        """Gross errors before the iterations (:func:`_gross_rays` at the POS geometry): per
+        point with such a ray, the ray whose removal leaves the others most consistent
+        (:func:`_leave_one_out`) is rejected and the point intersected again, until none is
+        left. Returns the points."""
+        p = self.p
+        x0 = np.zeros(self.lay.n)
+        found = []
+        for _ in range(rounds):
+            gross, excess = _gross_rays(self.solver, x0, pts, self.active)
+            if not gross.any():
+                break
+            worst = _leave_one_out(self.solver, x0, pts, self.active,
+                                   np.unique(p.meas_point[gross]), excess)
+            if worst.size == 0:
+                break
+            self.rejected[worst] = True
+            self.active[worst] = False
+            self._update_used(self.used.copy())
+            found.extend(int(k) for k in worst)
+            pts = intersect(self.active)
+        if found:
+            log.warning("%d measurements are gross errors against the POS geometry (beyond "
+                        "%g robust sigmas, %g a-priori sigmas and %g times what the POS prior "
+                        "explains) and are rejected before the adjustment: %s", len(found),
+                        GROSS_SIGMAS, GROSS_MIN_SIGMAS, GROSS_PRIOR, _ray_names(p, found))
+        return pts
+
     def _robust_sigma0(self) -> float:
         """Robust sigma0 of the active residuals, floored at half the a-priori sigma: with
         little redundancy (two-ray points) residuals are small and a bare MAD would reject

@@ -11,7 +11,7 @@ from typing import Callable, Optional
 import numpy as np
 import scipy.linalg
 
-from ..errors import InputError, SolverError
+from ..errors import InputError, NumericalError, SolverError
 from . import kernels as adjustment_kernels
 from .intersection import initial_points
 from .normal import _Solver
@@ -24,7 +24,7 @@ from .report import (
     _residuals_at,
     _weak_points,
 )
-from .robust import _RobustRounds
+from .robust import _RobustRounds, _ray_names
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +37,34 @@ def adjust(problem: BlockProblem, opts: AdjustmentOptions = AdjustmentOptions(),
     # would take the cores from them (measured: 30 % slower), so BLAS runs on one thread
     from threadpoolctl import threadpool_limits
     with threadpool_limits(limits=1, user_api="blas"):
-        return _adjust(problem, opts, progress)
+        try:
+            return _adjust(problem, opts, progress)
+        except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError) as exc:
+            # a numerical breakdown is a failed solution, not a bug to report as one
+            raise NumericalError(f"the adjustment failed numerically ({type(exc).__name__}: "
+                                 f"{exc}); check the measurements for gross errors and the "
+                                 "control for a datum") from exc
+
+
+#: how far (px) beyond the outermost pixel centres a measurement may lie
+OUTSIDE_MARGIN_PX = 5.0
+
+
+def _outside_image(p: BlockProblem) -> np.ndarray:
+    """Mask of the measurements outside their scene's image (beyond ``OUTSIDE_MARGIN_PX``) or
+    not finite: no model is valid there, and one such ray can wreck the solution. They are
+    left out, with one warning naming them."""
+    out = ~(np.isfinite(p.meas_line) & np.isfinite(p.meas_column))
+    for s, sc in enumerate(p.scenes):
+        sel = np.flatnonzero(p.meas_scene == s)
+        if sel.size:
+            out[sel] |= ~sc.image.contains(p.meas_line[sel], p.meas_column[sel],
+                                           margin=OUTSIDE_MARGIN_PX)
+    if out.any():
+        log.warning("%d measurements lie outside their image (by more than %g px) or are not "
+                    "finite and are not used: %s", int(out.sum()), OUTSIDE_MARGIN_PX,
+                    _ray_names(p, np.flatnonzero(out)))
+    return out
 
 
 def _adjust(problem: BlockProblem, opts: AdjustmentOptions,
@@ -67,28 +94,36 @@ class _Run(_RobustRounds):
         if not p.control.any() and not np.isfinite(opts.priors.pos_sigma_m):
             raise SolverError("no ground control and no POS position prior: the block has no "
                               "datum (give --control or a finite --pos-sigma-m)")
-        counts = np.bincount(p.meas_point, minlength=len(p.point_ids))
+        self.outside = outside = _outside_image(p)
+        counts = np.bincount(p.meas_point[~outside], minlength=len(p.point_ids))
         used = (counts >= 2) | (p.control & (counts >= 1))
         unknown = ~np.isfinite(p.known_ecef[:, 0])
         self.solver = _Solver(p, opts)
         self.clock = [time.perf_counter()]
-        pts = initial_points(p, opts, solver=self.solver)
+        pts = initial_points(p, opts, solver=self.solver,
+                             usable=~outside if outside.any() else None)
         used &= np.isfinite(pts[:, 0]) | ~unknown
-        active = used[p.meas_point].copy()
+        active = used[p.meas_point] & ~outside
+        self.used, self.active = used, active
+        self.rejected = np.zeros(n_meas, dtype=bool)
+        if opts.robust:
+            # gross errors go before the iterations can be dragged by them
+            pts = self.prescreen(pts, lambda usable: initial_points(
+                p, opts, solver=self.solver, usable=usable))
+            used &= np.isfinite(pts[:, 0]) | ~unknown
+            active &= used[p.meas_point]
         # points whose rays do not intersect (e.g. seen only from one straight strip: the
         # range circles coincide) have no height: leave them out rather than poison the
         # solution
         weak = (_weak_points(self.solver, np.zeros(self.lay.n), pts, active, used)
-                | _one_line(p, used))
+                | _one_line(p, used, active if (outside | self.rejected).any() else None))
         if weak.any():
             log.warning("%d points are seen from one line of flight only and cannot be "
                         "intersected; left out", int(weak.sum()))
             used &= ~weak
             active &= used[p.meas_point]
         self.clock.append(time.perf_counter())
-        self.used, self.active = used, active
         self.used0 = used.copy()
-        self.rejected = np.zeros(n_meas, dtype=bool)
         self.model_error = []
         self.state = {"x": np.zeros(self.lay.n), "pts": pts, "weights": np.ones(n_meas),
                       "it": 0, "factors": None, "lin": None, "reason": "", "phase": ""}
@@ -199,7 +234,8 @@ class _Run(_RobustRounds):
                                                                     opts.self_calibration),
                                     "patterns": self.model_error}
         return AdjustmentResult(orientation, pts_out, point_sd, vx_all, vy_all, self.rejected,
-                                used, sigma0, it_total, converged, reason, stats)
+                                used, sigma0, it_total, converged, reason, stats,
+                                outside=self.outside.copy())
 
     def _precisions(self, factors, pts, sigma0):
         """Standard deviations of the unknowns and (optionally) ENU ones of the points, from
