@@ -49,7 +49,20 @@ def read_scene(path, propagation: bool = True, frequency=None, polarization=None
     product's annotated signal-propagation corrections (TerraSAR-X, ICEYE); ``frequency`` and
     ``polarization`` select the image of a NISAR product (default A and its first
     polarization). Anything else is an
-    :class:`sargeo.io.detect.UnknownProduct` that says what the file looks like."""
+    :class:`sargeo.io.detect.UnknownProduct` that says what the file looks like.
+
+    A check of the scene's own value objects (an error whose source is "scene") that a reader
+    lets through is raised again naming the product (the field kept)."""
+    from ..errors import InputError
+    try:
+        return _read_scene(path, propagation, frequency, polarization, swath)
+    except InputError as exc:
+        if exc.source != "scene":
+            raise
+        raise InputError(path, exc.field, exc.expected, exc.got) from None
+
+
+def _read_scene(path, propagation, frequency, polarization, swath):
     from ..errors import InputError
     from . import capella, iceye, nisar, rcm, safe, scene_json, sentinel1, terrasar
     from .detect import UnknownProduct, looks_like

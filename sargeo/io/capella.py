@@ -47,7 +47,7 @@ import numpy as np
 from ..errors import InputError
 from ..scene import SPEED_OF_LIGHT, Doppler, ImageGrid, Radar, Scene, Trajectory
 from .detect import head as head_bytes
-from .xmldoc import seconds
+from .xmldoc import count, positive, seconds
 
 log = logging.getLogger(__name__)
 
@@ -124,6 +124,14 @@ class _Json:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
             raise InputError(self.path, key, "a finite number", got=v)
         return float(v)
+
+    def positive(self, key, quantity: str, unit: str, base=None) -> float:
+        """:meth:`float` that must be > 0 (:func:`sargeo.io.xmldoc.positive`)."""
+        return positive(self.path, key, self.float(key, base), quantity, unit)
+
+    def count(self, key, minimum: int = 1) -> int:
+        """A whole number >= ``minimum`` (:func:`sargeo.io.xmldoc.count`)."""
+        return count(self.path, key, self.float(key), minimum)
 
     def vector(self, key, n=None, base=None) -> np.ndarray:
         v = self.get(key, base)
@@ -238,13 +246,10 @@ def read_scene(path) -> Scene:
     if gtype not in GEOMETRIES:
         raise InputError(js.path, geo_key, "one of " + ", ".join(GEOMETRIES), got=gtype)
     epoch = js.time("collect.start_timestamp")
-    f0 = js.float("collect.radar.center_frequency")
+    f0 = js.positive("collect.radar.center_frequency", "frequency", "Hz")
     look = js.choice("collect.radar.pointing", ("left", "right"))
-    lines = int(js.float("collect.image.rows"))
-    columns = int(js.float("collect.image.columns"))
-    if lines < 2 or columns < 1:
-        raise InputError(js.path, "collect.image.rows", "at least 2 rows and 1 column",
-                         got=f"{lines} x {columns}")
+    lines = js.count("collect.image.rows", 2)
+    columns = js.count("collect.image.columns")
     cal = _calibration(js)
     raster = _raster(p)
     platform = js.get("collect.platform") if js.has("collect.platform") else "capella"
@@ -257,16 +262,17 @@ def read_scene(path) -> Scene:
     g = "collect.image.image_geometry."
     t0 = seconds(js.time(g + "first_line_time"), epoch)
     interval = js.float(g + "delta_line_time")
-    r0 = js.float(g + "range_to_first_sample")
-    dr = js.float(g + "delta_range_sample")
-    if interval == 0 or dr <= 0:
-        raise InputError(js.path, g + "delta_line_time", "a non-zero line time and a positive "
-                         "range spacing", got=f"{interval}, {dr}")
+    r0 = js.positive(g + "range_to_first_sample", "range", "m")
+    dr = js.positive(g + "delta_range_sample", "spacing", "m")
+    if interval == 0:
+        raise InputError(js.path, g + "delta_line_time", "a non-zero line time (s)",
+                         got=interval)
     doppler = _range_doppler(js, lines, interval, r0, r0 + (columns - 1) * dr)
-    image = ImageGrid(lines=lines, columns=columns, first_line_time_s=t0,
-                      line_interval_s=interval, near_range_m=r0, range_pixel_m=dr,
-                      azimuth_pixel_m=js.float("collect.image.pixel_spacing_row"))
     try:
+        image = ImageGrid(lines=lines, columns=columns, first_line_time_s=t0,
+                          line_interval_s=interval, near_range_m=r0, range_pixel_m=dr,
+                          azimuth_pixel_m=js.positive("collect.image.pixel_spacing_row",
+                                                      "spacing", "m"))
         return Scene(id=scene_id, sensor=sensor, epoch=str(epoch) + "Z",
                      radar=Radar(SPEED_OF_LIGHT / f0, look), image=image, doppler=doppler,
                      trajectory=_trajectory(js, epoch, (image.time_span_s[0] - 0.5,
@@ -295,7 +301,8 @@ def _pfa_scene(js, p, epoch, f0, look, lines, columns, cal, raster, scene_id, se
         source=str(p), rows=columns, cols=lines, first_row=0, first_col=0,
         scp_pixel=scp_rc, scp=js.vector(g + "scene_reference_point_ecef", 3),
         u_row=u_row, u_col=u_col,
-        row_ss=js.float(g + "row_sample_spacing"), col_ss=js.float(g + "col_sample_spacing"),
+        row_ss=js.positive(g + "row_sample_spacing", "spacing", "m"),
+        col_ss=js.positive(g + "col_sample_spacing", "spacing", "m"),
         grid_type="RGAZIM", ifa="PFA",
         time_coa=np.array([[js.float(g + "center_of_aperture.time")]]), arp=arp,
         look=1.0 if look == "left" else -1.0, collect_start=str(epoch) + "Z",
@@ -303,5 +310,8 @@ def _pfa_scene(js, p, epoch, f0, look, lines, columns, cal, raster, scene_id, se
         image_plane="SLANT",
         polar_ang=js.poly(g + "polar_angle_polynomial", 1),
         ksf=js.poly(g + "spatial_frequency_scale_factor_polynomial", 1), transposed=True)
-    scene = to_scene(geo)
+    try:
+        scene = to_scene(geo)
+    except InputError as exc:
+        raise InputError(js.path, exc.field, exc.expected, exc.got) from None
     return replace(scene, id=scene_id, sensor=sensor, calibration=cal)

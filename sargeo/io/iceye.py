@@ -39,7 +39,7 @@ import numpy as np
 from ..errors import InputError
 from ..scene import SPEED_OF_LIGHT, Doppler, ImageGrid, Radar, Scene, Trajectory
 from .detect import head as head_bytes
-from .xmldoc import XmlDoc, seconds
+from .xmldoc import XmlDoc, count, positive, seconds
 
 log = logging.getLogger(__name__)
 
@@ -219,8 +219,13 @@ class _Hdf5:
         t = self._times("dc_estimate_time_utc")
         # the reference range time of the HDF5's estimates: the swath centre
         ref = (self.float("first_pixel_time") + 0.5 * self.float("number_of_range_samples")
-               / self.float("range_sampling_rate"))
+               / _positive(self, "range_sampling_rate", "sampling rate", "Hz"))
         return [(tk, ref, ck) for tk, ck in zip(t, c)]
+
+
+def _positive(src, name, quantity: str, unit: str) -> float:
+    """The item ``name`` of an XML or HDF5 source, a finite number > 0."""
+    return positive(src.path, name, src.float(name), quantity, unit)
 
 
 def _open(path):
@@ -289,12 +294,12 @@ def _scene(src, path: Path, propagation: bool) -> Scene:
                          "native (lines in time order, columns in range order; other "
                          "orientations are not supported)", got=orientation)
     epoch = src.time("zerodoppler_start_utc")
-    lines = int(src.float("number_of_azimuth_samples"))
-    columns = int(src.float("number_of_range_samples"))
-    interval = src.float("azimuth_time_interval")
-    tau0 = src.float("first_pixel_time")
-    fs = src.float("range_sampling_rate")
-    f0 = src.float("carrier_frequency")
+    lines = count(src.path, "number_of_azimuth_samples", src.float("number_of_azimuth_samples"))
+    columns = count(src.path, "number_of_range_samples", src.float("number_of_range_samples"))
+    interval = _positive(src, "azimuth_time_interval", "time", "s")
+    tau0 = _positive(src, "first_pixel_time", "two-way range time", "s")
+    fs = _positive(src, "range_sampling_rate", "sampling rate", "Hz")
+    f0 = _positive(src, "carrier_frequency", "frequency", "Hz")
     delay = 0.0
     if src.has("tropo_range_delay"):
         d = src.float("tropo_range_delay")
@@ -307,19 +312,22 @@ def _scene(src, path: Path, propagation: bool) -> Scene:
     ground_range = None
     ground_pixel = None
     if level == "GRD":
-        ground_pixel = src.float("range_spacing")
+        ground_pixel = _positive(src, "range_spacing", "spacing", "m")
         ground_range = _grd_records(src, epoch, columns, ground_pixel, delay)
     t, pos, vel = src.orbit()
     ts = np.array([seconds(x, epoch) for x in t])
     order = np.argsort(ts)
     ts, pos, vel = ts[order], pos[order], vel[order]
     keep = np.concatenate([[True], np.diff(ts) > 0])
-    image = ImageGrid(lines=lines, columns=columns, first_line_time_s=0.0,
-                      line_interval_s=interval, near_range_m=near,
-                      range_pixel_m=0.5 * SPEED_OF_LIGHT / fs,
-                      azimuth_pixel_m=src.float("azimuth_spacing"),
-                      ground_range=ground_range, ground_pixel_m=ground_pixel,
-                      range_delay_m=delay)
+    try:
+        image = ImageGrid(lines=lines, columns=columns, first_line_time_s=0.0,
+                          line_interval_s=interval, near_range_m=near,
+                          range_pixel_m=0.5 * SPEED_OF_LIGHT / fs,
+                          azimuth_pixel_m=_positive(src, "azimuth_spacing", "spacing", "m"),
+                          ground_range=ground_range, ground_pixel_m=ground_pixel,
+                          range_delay_m=delay)
+    except InputError as exc:
+        raise InputError(src.path, exc.field, exc.expected, exc.got) from None
     cal = None
     if src.has("calibration_factor"):
         from ..calibration import Calibration

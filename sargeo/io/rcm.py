@@ -241,20 +241,15 @@ def read_scene(path) -> Scene:
         log.warning("%s: bistaticCorrectionApplied is %s: the annotated times are taken as "
                     "zero-Doppler times all the same", doc.path, bistatic)
     first, last, epoch = _times(doc)
-    lines = int(doc.float(ia + "/numLines"))
-    columns = int(doc.float(ia + "/samplesPerLine"))
-    if lines < 2 or columns < 1:
-        raise InputError(doc.path, ia + "/numLines", "at least 2 lines and 1 sample",
-                         got=f"{lines} x {columns}")
+    lines = doc.count(ia + "/numLines", 2)
+    columns = doc.count(ia + "/samplesPerLine")
     t0 = seconds(first, epoch)
     t1 = seconds(last, epoch)
     if (t1 < t0) != (line_order == "Decreasing") or t0 == t1:
         raise InputError(doc.path, sp + "zeroDopplerTimeLastLine",
                          f"a time {'before' if line_order == 'Decreasing' else 'after'} "
                          f"zeroDopplerTimeFirstLine (lineTimeOrdering {line_order})")
-    stated = doc.float(ra + "sampledLineSpacingTime")
-    if not stated > 0:
-        raise InputError(doc.path, ra + "sampledLineSpacingTime", "a time > 0 s", got=stated)
+    stated = doc.positive(ra + "sampledLineSpacingTime", "time", "s")
     # line l is at zeroDopplerTimeFirstLine + l * sampledLineSpacingTime (signed by the line
     # ordering): the products' own tie points follow the stated spacing where the last line's
     # time disagrees with it (a public RCM-3 spotlight GRD, 5e-5 relative, one line over the
@@ -265,13 +260,13 @@ def read_scene(path) -> Scene:
         log.warning("%s: sampledLineSpacingTime %.9g s differs from the first/last line times' "
                     "%.9g s (%.3g lines over the image); the stated spacing is used",
                     doc.path, stated, abs(spanned), (abs(spanned) - stated) * (lines - 1) / stated)
-    spacing = doc.float(ra + "sampledPixelSpacing")
-    azimuth_px = doc.float(ra + "sampledLineSpacing")
-    f0 = doc.float("sourceAttributes/radarParameters/radarCenterFrequency")
+    spacing = doc.positive(ra + "sampledPixelSpacing", "spacing", "m")
+    azimuth_px = doc.positive(ra + "sampledLineSpacing", "spacing", "m")
+    f0 = doc.positive("sourceAttributes/radarParameters/radarCenterFrequency", "frequency", "Hz")
     complex_data = ptype in ("SLC",)
     ground_range = None
     ground_pixel = None
-    near = doc.float(ia + "/slantRangeNearEdge")
+    near = doc.positive(ia + "/slantRangeNearEdge", "range", "m")
     range_pixel = spacing
     if ptype in ("SLC",):
         if pixel_order == "Decreasing":
@@ -279,16 +274,20 @@ def read_scene(path) -> Scene:
     else:
         ground_range = _ground_records(doc, epoch, columns, spacing, pixel_order == "Decreasing")
         ground_pixel = spacing
-        range_pixel = 0.5 * SPEED_OF_LIGHT * doc.float(ra + "sampledPixelSpacingTime")
+        range_pixel = 0.5 * SPEED_OF_LIGHT * doc.positive(ra + "sampledPixelSpacingTime",
+                                                          "time", "s")
     delay = doc.root.find(sp + "atmosphericPropagationDelay")
     if delay is not None and (delay.text or "").strip():
         log.debug("%s: atmosphericPropagationDelay %s us annotated with atmosphericCorrection "
                  "%s: not applied (the product's geolocation leaves it out)", doc.path,
                  delay.text.strip(), doc.root.findtext(sp + "atmosphericCorrection", "?"))
-    image = ImageGrid(lines=lines, columns=columns, first_line_time_s=t0,
-                      line_interval_s=interval, near_range_m=near, range_pixel_m=range_pixel,
-                      azimuth_pixel_m=azimuth_px, ground_range=ground_range,
-                      ground_pixel_m=ground_pixel)
+    try:
+        image = ImageGrid(lines=lines, columns=columns, first_line_time_s=t0,
+                          line_interval_s=interval, near_range_m=near, range_pixel_m=range_pixel,
+                          azimuth_pixel_m=azimuth_px, ground_range=ground_range,
+                          ground_pixel_m=ground_pixel)
+    except InputError as exc:
+        raise InputError(doc.path, exc.field, exc.expected, exc.got) from None
     svs = doc.root.findall("sourceAttributes/orbitAndAttitude/orbitInformation/stateVector")
     if len(svs) < 3:
         raise InputError(doc.path, "sourceAttributes/orbitAndAttitude/orbitInformation/"

@@ -172,14 +172,15 @@ def read_scene(path) -> Scene:
     mode = doc.text("adsHeader/mode")
     product_type = doc.text("adsHeader/productType")
     swath = doc.text("adsHeader/swath")
-    fs = doc.float("generalAnnotation/productInformation/rangeSamplingRate")
-    f0 = doc.float("generalAnnotation/productInformation/radarFrequency")
-    tau0 = doc.float(ii + "slantRangeTime")
-    ati = doc.float(ii + "azimuthTimeInterval")
-    lines = int(doc.float(ii + "numberOfLines"))
-    samples = int(doc.float(ii + "numberOfSamples"))
-    rps = doc.float(ii + "rangePixelSpacing")
-    aps = doc.float(ii + "azimuthPixelSpacing")
+    pinfo = "generalAnnotation/productInformation/"
+    fs = doc.positive(pinfo + "rangeSamplingRate", "sampling rate", "Hz")
+    f0 = doc.positive(pinfo + "radarFrequency", "frequency", "Hz")
+    tau0 = doc.positive(ii + "slantRangeTime", "two-way range time", "s")
+    ati = doc.positive(ii + "azimuthTimeInterval", "time", "s")
+    lines = doc.count(ii + "numberOfLines")
+    samples = doc.count(ii + "numberOfSamples")
+    rps = doc.positive(ii + "rangePixelSpacing", "spacing", "m")
+    aps = doc.positive(ii + "azimuthPixelSpacing", "spacing", "m")
 
     orbits = doc.root.findall("generalAnnotation/orbitList/orbit")
     if len(orbits) < 2:
@@ -195,7 +196,7 @@ def read_scene(path) -> Scene:
     bursts = None
     burst_nodes = doc.root.findall("swathTiming/burstList/burst")
     if burst_nodes:
-        lpb = int(doc.float("swathTiming/linesPerBurst"))
+        lpb = doc.count("swathTiming/linesPerBurst")
         bursts = tuple(Burst(b * lpb, lpb, _seconds(doc.time("azimuthTime", n), epoch))
                        for b, n in enumerate(burst_nodes))
 
@@ -225,11 +226,14 @@ def read_scene(path) -> Scene:
             tau_ref = _estimate_tau_ref(doc, epoch, ati, bursts)
         ref_range = 0.5 * SPEED_OF_LIGHT * tau_ref
 
-    image = ImageGrid(lines=lines, columns=samples, first_line_time_s=0.0, line_interval_s=ati,
-                      near_range_m=0.5 * SPEED_OF_LIGHT * tau0,
-                      range_pixel_m=SPEED_OF_LIGHT / (2.0 * fs), azimuth_pixel_m=aps,
-                      bistatic_reference_range_m=ref_range, ground_range=ground_range,
-                      ground_pixel_m=ground_pixel, bursts=bursts)
+    try:
+        image = ImageGrid(lines=lines, columns=samples, first_line_time_s=0.0,
+                          line_interval_s=ati, near_range_m=0.5 * SPEED_OF_LIGHT * tau0,
+                          range_pixel_m=SPEED_OF_LIGHT / (2.0 * fs), azimuth_pixel_m=aps,
+                          bistatic_reference_range_m=ref_range, ground_range=ground_range,
+                          ground_pixel_m=ground_pixel, bursts=bursts)
+    except InputError as exc:
+        raise InputError(path, exc.field, exc.expected, exc.got) from None
     mission = doc.text("adsHeader/missionId")
     scene_id = Path(path).stem
     # errors in the calibration and noise files name those files

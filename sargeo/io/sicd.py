@@ -14,6 +14,7 @@ from ..calibration import Calibration
 from ..errors import InputError
 from ..scene import Doppler, ImageGrid, Radar, Scene, Trajectory
 from ..sicd_grid import SicdGeometry
+from .xmldoc import count, positive
 
 log = logging.getLogger(__name__)
 
@@ -107,7 +108,10 @@ def read_sicd(path) -> SicdGeometry:
     wavelength = 0.03
     rc = m.RadarCollection
     if rc is not None and rc.TxFrequency is not None and rc.TxFrequency.Min:
-        f0 = 0.5 * (float(rc.TxFrequency.Min) + float(rc.TxFrequency.Max))
+        f0 = 0.5 * (positive(src, "RadarCollection.TxFrequency.Min", rc.TxFrequency.Min,
+                             "frequency", "Hz")
+                    + positive(src, "RadarCollection.TxFrequency.Max", rc.TxFrequency.Max,
+                               "frequency", "Hz"))
         wavelength = 299792458.0 / f0
     raster = src if not src.lower().endswith(".xml") else None
     radiometric = None
@@ -122,15 +126,16 @@ def read_sicd(path) -> SicdGeometry:
         wavelength_m=wavelength, raster=raster, radiometric=radiometric,
         collector=f"{collector}-SICD" if collector else "SICD",
         pos_accuracy=_pos_accuracy(m, src),
-        source=src, rows=int(im.NumRows), cols=int(im.NumCols),
+        source=src, rows=count(src, "ImageData.NumRows", im.NumRows),
+        cols=count(src, "ImageData.NumCols", im.NumCols),
         image_plane=str(grid.ImagePlane or "").upper(),
         first_row=int(im.FirstRow or 0), first_col=int(im.FirstCol or 0),
         scp_pixel=np.asarray(_need(src, im.SCPPixel, "ImageData.SCPPixel").get_array(), float),
         scp=np.asarray(scp, float),
         u_row=np.asarray(_need(src, row.UVectECF, "Grid.Row.UVectECF").get_array(), float),
         u_col=np.asarray(_need(src, col.UVectECF, "Grid.Col.UVectECF").get_array(), float),
-        row_ss=float(_need(src, row.SS, "Grid.Row.SS")),
-        col_ss=float(_need(src, col.SS, "Grid.Col.SS")),
+        row_ss=positive(src, "Grid.Row.SS", _need(src, row.SS, "Grid.Row.SS"), "spacing", "m"),
+        col_ss=positive(src, "Grid.Col.SS", _need(src, col.SS, "Grid.Col.SS"), "spacing", "m"),
         grid_type=gtype, ifa=ifa,
         time_coa=_poly2(src, grid.TimeCOAPoly, "Grid.TimeCOAPoly"),
         arp=_stack_padded([_poly1(src, getattr(arp, a), f"Position.ARPPoly.{a}")
@@ -224,4 +229,10 @@ def to_scene(g: SicdGeometry):
 
 def read_scene(path):
     """The :class:`sargeo.scene.Scene` of a SICD NITF or XML (see :func:`to_scene`)."""
-    return to_scene(read_sicd(path))
+    g = read_sicd(path)
+    try:
+        return to_scene(g)
+    except InputError as exc:
+        if exc.source != "scene":
+            raise
+        raise InputError(path, exc.field, exc.expected, exc.got) from None

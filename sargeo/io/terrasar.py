@@ -211,6 +211,15 @@ def _mgd_record(doc: XmlDoc, tau0: float, tau1: float) -> GroundRangeRecord:
 def read_scene(path, propagation: bool = True) -> Scene:
     """The scene of a TerraSAR-X / TanDEM-X / PAZ L1B product XML (module docstring), with the
     GEOREF's signal-propagation corrections unless ``propagation`` is False."""
+    try:
+        return _scene(path, propagation)
+    except InputError as exc:
+        if exc.source != "scene":       # the Scene's own check: name the product XML
+            raise
+        raise InputError(path, exc.field, exc.expected, exc.got) from None
+
+
+def _scene(path, propagation: bool) -> Scene:
     doc = XmlDoc(path, "level1Product", "TerraSAR-X")
     pi = "productInfo/"
     mission = doc.text(pi + "missionInfo/mission")
@@ -228,13 +237,19 @@ def read_scene(path, propagation: bool = True) -> Scene:
                          got=look)
     epoch = doc.time(pi + "sceneInfo/start/timeUTC")
     t_stop = seconds(doc.time(pi + "sceneInfo/stop/timeUTC"), epoch)
-    tau0 = doc.float(pi + "sceneInfo/rangeTime/firstPixel")
-    tau1 = doc.float(pi + "sceneInfo/rangeTime/lastPixel")
-    f0 = doc.float("instrument/radarParameters/centerFrequency")
+    if not t_stop > 0:
+        raise InputError(doc.path, pi + "sceneInfo/stop/timeUTC",
+                         "a time after sceneInfo/start/timeUTC", got=f"{t_stop:g} s after it")
+    tau0 = doc.positive(pi + "sceneInfo/rangeTime/firstPixel", "two-way range time", "s")
+    tau1 = doc.positive(pi + "sceneInfo/rangeTime/lastPixel", "two-way range time", "s")
+    if not tau1 > tau0:
+        raise InputError(doc.path, pi + "sceneInfo/rangeTime/lastPixel",
+                         "a range time after sceneInfo/rangeTime/firstPixel", got=tau1)
+    f0 = doc.positive("instrument/radarParameters/centerFrequency", "frequency", "Hz")
     cii = "productSpecific/complexImageInfo/"
-    prf = doc.float(cii + "commonPRF")
-    rsf = doc.float(cii + "commonRSF")
-    az_px = doc.float(cii + "projectedSpacingAzimuth")
+    prf = doc.positive(cii + "commonPRF", "pulse repetition frequency", "Hz")
+    rsf = doc.positive(cii + "commonRSF", "sampling rate", "Hz")
+    az_px = doc.positive(cii + "projectedSpacingAzimuth", "spacing", "m")
     raster_info = pi + "imageDataInfo/imageRaster/"
 
     georef = _propagation(_georef(doc)) if propagation else None
@@ -252,15 +267,16 @@ def read_scene(path, propagation: bool = True) -> Scene:
         if start != "EARLYAZNEARRG":
             raise InputError(doc.path, cii + "imageDataStartWith",
                              "EARLYAZNEARRG (other orientations are not supported)", got=start)
-        rows = int(doc.float(raster_info + "numberOfRows"))
-        cols = int(doc.float(raster_info + "numberOfColumns"))
+        rows = doc.count(raster_info + "numberOfRows")
+        cols = doc.count(raster_info + "numberOfColumns")
         raster = _image_file(doc)
     if variant == "SSC":
         image = ImageGrid(lines=rows, columns=cols,
-                          line_interval_s=doc.float(raster_info + "rowSpacing"),
+                          line_interval_s=doc.positive(raster_info + "rowSpacing", "time",
+                                                       "s"),
                           near_range_m=0.5 * SPEED_OF_LIGHT * tau0 - delay_m,
-                          range_pixel_m=0.5 * SPEED_OF_LIGHT * doc.float(raster_info +
-                                                                         "columnSpacing"),
+                          range_pixel_m=0.5 * SPEED_OF_LIGHT * doc.positive(
+                              raster_info + "columnSpacing", "two-way range time", "s"),
                           **common)
     elif variant == "MGD":
         rec = _mgd_record(doc, tau0, tau1)
@@ -271,7 +287,8 @@ def read_scene(path, propagation: bool = True) -> Scene:
                           near_range_m=0.5 * SPEED_OF_LIGHT * tau0 - delay_m,
                           range_pixel_m=0.5 * SPEED_OF_LIGHT / rsf,
                           ground_range=(rec,),
-                          ground_pixel_m=doc.float(raster_info + "columnSpacing"), **common)
+                          ground_pixel_m=doc.positive(raster_info + "columnSpacing",
+                                                      "spacing", "m"), **common)
     else:
         image = ImageGrid(lines=int(round(t_stop * prf)) + 1,
                           columns=int(round((tau1 - tau0) * rsf)) + 1,

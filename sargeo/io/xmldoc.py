@@ -28,6 +28,31 @@ def has_root(path, root_tag: bytes, suffix: str = ".xml") -> bool:
     return m is not None and m.group(1).split(b":")[-1] == root_tag
 
 
+def positive(source, field: str, value, quantity: str, unit: str) -> float:
+    """``value`` as a float if it is a finite number > 0, else an InputError naming
+    ``source`` and ``field``: "expected a <quantity> > 0 <unit>" (a physical quantity a reader
+    divides by or takes as a size: a frequency, a sampling rate, an interval, a spacing)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not (np.isfinite(v) and v > 0):
+        raise InputError(source, field, f"a finite {quantity} > 0 {unit}".rstrip(), got=value)
+    return v
+
+
+def count(source, field: str, value, minimum: int = 1) -> int:
+    """``value`` as an int if it is a whole number >= ``minimum`` (a line or sample count),
+    else an InputError naming ``source`` and ``field``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not (np.isfinite(v) and v == int(v) and v >= minimum):
+        raise InputError(source, field, f"a whole number >= {minimum}", got=value)
+    return int(v)
+
+
 class XmlDoc:
     """An XML file whose root must be ``root_tag``; ``kind`` names the product in errors."""
 
@@ -57,6 +82,14 @@ class XmlDoc:
             return float(t)
         except ValueError:
             raise InputError(self.path, xpath, "a number", got=t) from None
+
+    def positive(self, xpath, quantity: str, unit: str, base=None) -> float:
+        """:meth:`float` that must be finite and > 0 (:func:`positive`)."""
+        return positive(self.path, xpath, self.float(xpath, base), quantity, unit)
+
+    def count(self, xpath, minimum: int = 1, base=None) -> int:
+        """A whole number >= ``minimum`` (:func:`count`)."""
+        return count(self.path, xpath, self.float(xpath, base), minimum)
 
     def floats(self, xpath, base=None) -> np.ndarray:
         return np.array([float(v) for v in self.text(xpath, base).split()])
