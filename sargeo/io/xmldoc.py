@@ -49,7 +49,8 @@ def count(source, field: str, value, minimum: int = 1) -> int:
     except (TypeError, ValueError):
         v = float("nan")
     if not (np.isfinite(v) and v == int(v) and v >= minimum):
-        raise InputError(source, field, f"a whole number >= {minimum}", got=value)
+        raise InputError(source, field, f"a whole number >= {minimum}",
+                         got=int(v) if np.isfinite(v) and v == int(v) else value)
     return int(v)
 
 
