@@ -117,3 +117,21 @@ def test_the_cli_exits_2_with_one_line_naming_the_annotation(tmp_path, capsys):
     assert len(lines) == 1, err
     assert str(xml) in lines[0] and PI + "radarFrequency" in lines[0], err
     assert "internal error" not in err and not (tmp_path / "o.csv").exists()
+
+
+def test_read_scene_names_the_product_for_a_scene_check_a_reader_lets_through(tmp_path,
+                                                                              monkeypatch):
+    """The safety net of the dispatch: a Scene validation error ("scene: ...") raised while a
+    reader builds its scene names the product file, the field kept."""
+    if S1 is None:
+        pytest.skip("no Sentinel-1 fixture")
+    from sargeo.io import sentinel1
+
+    def leaky(path):
+        raise InputError("scene", "image.lines", "a positive integer", got=0)
+    product = tmp_path / S1.name
+    shutil.copy(S1, product)
+    monkeypatch.setattr(sentinel1, "read_scene", leaky)
+    with pytest.raises(InputError) as err:
+        read_scene(product)
+    assert str(err.value) == f"{product}: image.lines: expected a positive integer, got 0"
