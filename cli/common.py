@@ -127,10 +127,18 @@ def likely_cause(xyz, crs, model) -> str:
     import numpy as np
     from sargeo.geocode import footprint
     lon, lat = footprint(model, None)
-    if lon.size == 0 or not crs.is_geographic:
+    if lon.size == 0:
         return ""
     x, y = xyz[:, 0], xyz[:, 1]
     c_lon, c_lat = float(np.mean(lon)), float(np.mean(lat))
+    if not crs.is_geographic:
+        # degrees read as metres of a projected (or geocentric) CRS
+        near = np.hypot(x - c_lon, y - c_lat).min() < 0.5
+        if near:
+            return (f": the x and y columns look like longitude and latitude in degrees, but "
+                    f"--crs is {crs.to_string()} ({crs.name}, not degrees; give --crs EPSG:4979 "
+                    "or leave it out)")
+        return ""
     d = np.hypot(x - c_lon, y - c_lat).min()
     d_sw = np.hypot(y - c_lon, x - c_lat).min()
     if d_sw < 0.5 < d:

@@ -162,3 +162,13 @@ def test_a_resection_that_does_not_converge_is_exit_1(tmp_path, capsys, monkeypa
     assert code == 1, err
     assert "did not converge" in err and "Traceback" not in err
     assert json.loads((tmp_path / "r.json").read_text())["resection"]["converged"] is False
+
+
+@pytest.mark.parametrize("crs", ["EPSG:32649", "EPSG:3857", "EPSG:4978"])
+def test_degrees_given_under_a_metric_crs_are_named(tmp_path, capsys, crs):
+    """lon/lat read as metres of a projected or geocentric --crs: the likely cause is said
+    (it was 'no point has an image position' alone)."""
+    code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "image", "--points",
+                       SAMPLE / "gcps.csv", "--crs", crs, "--out", tmp_path / "x.csv")
+    assert code == 1 and "look like longitude and latitude" in err and crs in err, err
+    assert not (tmp_path / "x.csv").exists()
