@@ -322,10 +322,11 @@ def bracketed_step(idx, g, dg, x, a, b, tol, iters, conv, keep):
             a[i] = xa
         else:
             b[i] = xa
-        step = g[j] / dg[j] if dg[j] > 0 else math.nan
+        step = 0.0 if g[j] == 0 else (g[j] / dg[j] if dg[j] > 0 else math.nan)
         xn = xa - step
         if not (xn > a[i] and xn < b[i]):
-            xn = 0.5 * (a[i] + b[i])
+            # a Newton step below tol is converged at the bracket's end (solvers)
+            xn = min(max(xn, a[i]), b[i]) if abs(step) < tol[i] else 0.5 * (a[i] + b[i])
         iters[i] += 1
         bad = not math.isfinite(g[j])
         done = (abs(xn - xa) < tol[i] or b[i] - a[i] < tol[i]) and not bad

@@ -83,9 +83,16 @@ def newton_bracketed(fun: Callable, x0, lo, hi, tol, maxiter: int = 60) -> RootR
         a[active] = np.where(neg, xa, a[active])
         b[active] = np.where(neg, b[active], xa)
         step = np.where(dg > 0, g / np.where(dg > 0, dg, 1.0), np.nan)
+        step = np.where(g == 0, 0.0, step)
         xn = xa - step
         inside = (xn > a[active]) & (xn < b[active])
-        xn = np.where(inside, xn, 0.5 * (a[active] + b[active]))
+        # a Newton step below tol is converged even where it reaches (or, by rounding, goes
+        # past) the end of the bracket that x has just become: at a root (g = 0, as on a
+        # flat DEM started at its height) x is both the new end and the Newton point, and a
+        # bisection there would throw the converged element to the bracket's middle
+        small = np.abs(step) < tol[active]
+        xn = np.where(inside, xn, np.where(small, np.clip(xn, a[active], b[active]),
+                                           0.5 * (a[active] + b[active])))
         iters[active] += 1
         bad = ~np.isfinite(g)
         done = ((np.abs(xn - xa) < tol[active]) | (b[active] - a[active] < tol[active])) & ~bad
