@@ -39,6 +39,13 @@ def cocone_frame(model: SensorModel, line, column):
     return s, e, n1, n2, rng, sinb, cosb, gs
 
 
+def dem_height_range(dem) -> tuple:
+    """(lowest, highest) ellipsoidal height of ``dem`` (its geoid offset added): every
+    intersection with it lies between them."""
+    off = float(dem.geoid_offset_m)
+    return float(np.nanmin(dem.heights_m)) + off, float(np.nanmax(dem.heights_m)) + off
+
+
 def image_to_ground(model: SensorModel, line, column, height=None, dem=None,
                     tol_m: float = 1e-6, maxiter: int = 60) -> GroundSolution:
     """Ground points of image coordinates on the ellipsoidal ``height`` (m, scalar or per
@@ -81,12 +88,20 @@ def image_to_ground(model: SensorModel, line, column, height=None, dem=None,
         res = theta_at_height(height)
     else:
         # the point on the range circle rises monotonically from nadir (theta = 0, below any
-        # terrain unless the range is too short) to the horizon (above it): Newton kept in
-        # the bracket [0, pi/2] by bisection, started at the mean terrain height
-        hmin, hmax = float(np.nanmin(dem.heights_m)), float(np.nanmax(dem.heights_m))
-        lo = np.zeros(n)
-        hi = np.full(n, np.pi / 2)
-        mid = theta_at_height(0.5 * (hmin + hmax) + dem.geoid_offset_m).x
+        # terrain unless the range is too short) to the horizon (above it), so every
+        # intersection lies between the look angles of the DEM's lowest and highest heights:
+        # Newton kept by bisection in that bracket (1 m wider, so that its ends are strictly
+        # below and above the DEM even where it is flat; [0, pi/2] where the range does not
+        # reach those heights), started at the mean terrain height. The narrow bracket keeps
+        # bisections on the terrain: those of [0, pi/2] land far off the DEM, where the
+        # residual is unknown and the point was given up (next to a spike, where the slope
+        # of the bilinear DEM spoils the Newton step).
+        hmin, hmax = dem_height_range(dem)
+        lo = theta_at_height(hmin - 1.0).x
+        hi = theta_at_height(hmax + 1.0).x
+        lo = np.where(np.isfinite(lo), lo, 0.0)
+        hi = np.where(np.isfinite(hi), hi, np.pi / 2)
+        mid = theta_at_height(0.5 * (hmin + hmax)).x
 
         def fun(theta, idx):
             p, dp = point(theta, idx)
