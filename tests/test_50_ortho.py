@@ -471,3 +471,53 @@ def test_near_range_tiles_stay_interpolated_with_a_finer_node_grid(tmp_path):
     print(f"default step {step}: checked error {err_default:.4f} px; finer nodes: checked "
           f"{err:.4f} px, every pixel within {worst:.4f} px of the exact solution")
     assert worst <= 0.01
+
+
+
+@pytest.fixture(scope="module")
+def sample_flat():
+    """The ortho sample scene and its DEM's grid (the window the CLI reads) with every height
+    350 m, and the same with 400 m spikes (one DEM pixel each) on a lattice."""
+    from pathlib import Path
+    from sargeo.io import read_scene
+    from sargeo.io.raster import Dem
+    sample = Path(__file__).resolve().parents[1] / "sample_data" / "ortho"
+    model = sensors.make_model(read_scene(sample / "scene.json"), "rcd", None)
+    dem = read_dem(sample / "dem.tif", bounds=geocode.dem_window([model]))
+    flat = np.full(dem.heights_m.shape, 350.0)
+    spiky = flat.copy()
+    spiky[5::23, 7::19] = 750.0
+    return model, {k: Dem(h, dem.transform, dem.crs) for k, h in
+                   (("flat", flat), ("spikes", spiky))}
+
+
+@pytest.mark.parametrize("kind", ["flat", "spikes"])
+@pytest.mark.parametrize("compiled", [False, True], ids=["image_to_ground", "image_to_dem"])
+def test_image_to_dem_solves_every_pixel_of_a_flat_or_spiky_dem(sample_flat, kind, compiled):
+    """A flat DEM (the start at its height is an exact root, which the bracketed Newton threw
+    away by a bisection off the DEM: 53 of 100 points unsolved) and one with spikes
+    (bisections of [0, pi/2] landed off the DEM): every point of a grid over the image
+    solves, on the DEM surface, back at its pixel."""
+    from sargeo.render import image_to_dem
+    model, dems = sample_flat
+    dem = dems[kind]
+    im = model.scene.image
+    ll, cc = np.meshgrid(np.linspace(0, im.lines - 1, 61), np.linspace(0, im.columns - 1, 81),
+                         indexing="ij")
+    ll, cc = ll.ravel(), cc.ravel()
+    g = (image_to_dem(model, ll, cc, dem) if compiled
+         else image_to_ground(model, ll, cc, dem=dem))
+    assert g.converged.all(), f"{(~g.converged).sum()} of {ll.size} points unsolved"
+    lon, lat, h = from_ecef(g.ecef)
+    np.testing.assert_allclose(h, dem.sample_geodetic(lon, lat), atol=0.01)
+    back = model.ground_to_image(g.ecef)
+    assert back.valid.all()
+    assert np.max(np.hypot(back.line - ll, back.column - cc)) < 1e-3
+
+
+def test_dem_coverage_of_a_flat_dem_is_the_whole_image(sample_flat):
+    """The ortho's 'the DEM covers x % of the image' estimate uses image -> DEM: a flat DEM
+    under the whole image covers all of it (it said 62.1 % for the ortho sample)."""
+    model, dems = sample_flat
+    for dem in dems.values():
+        assert geocode.dem_coverage(model, dem).fraction == 1.0
