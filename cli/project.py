@@ -18,9 +18,10 @@ from .common import (add_crs_arg, add_dem_args, add_model_args, dem_spec, load_o
 
 def add_arguments(p):
     p.add_argument("scene", metavar="SCENE",
-                   help="sargeo-scene/1 JSON, Sentinel-1 annotation, TerraSAR-X product XML, "
-                   "a SICD (NITF or XML), an RCM product folder or product.xml, an ICEYE "
-                   "product XML or SLC HDF5, or a Capella extended JSON or GeoTIFF")
+                   help="sargeo-scene/1 JSON, a Sentinel-1 annotation or SAFE folder/zip, "
+                   "TerraSAR-X product XML, a SICD (NITF or XML), a NISAR RSLC HDF5, an RCM "
+                   "product folder or product.xml, an ICEYE product XML or SLC HDF5, or a "
+                   "Capella extended JSON or GeoTIFF")
     p.add_argument("--to", required=True, choices=["image", "ground"],
                    help="image: ground points (id,x,y,z in --crs) -> line, column, azimuth "
                         "time, slant range; ground: image points (id,line,column or the "
