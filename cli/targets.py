@@ -132,12 +132,23 @@ def run(args) -> int:
             check_output_file(path, what)
     check_distinct_paths(input_paths(args, [args.scene]), outputs)
     listed = read_reflectors(args.points, crs)
+    if listed.layout != "points" and not crs.equals("EPSG:4979"):
+        # the corner-reflector layouts state WGS84 longitude, latitude and ellipsoidal height
+        raise InputError("--crs", "value", f"no --crs with a {listed.layout.upper()} corner "
+                         "reflector CSV (its coordinates are WGS84 longitude, latitude and "
+                         "ellipsoidal height; --crs applies to sargeo points CSVs)",
+                         got=args.crs)
     scene = load_scene(args.scene)
     im = scene.image
     if args.chip[0] > im.lines or args.chip[1] > im.columns:
         raise InputError("--chip", "value", f"a chip inside the image of {args.scene} "
                          f"({im.lines} lines x {im.columns} columns)",
                          got=f"{args.chip[0]}x{args.chip[1]}")
+    if args.search_px is not None and args.search_px > min(args.chip) / 2:
+        # beyond half the chip the search reaches its edge: a peak there is the chip's, not
+        # the reflector's
+        raise InputError("--search-px", "value", f"at most half the chip ({min(args.chip) / 2:g}"
+                         f" px of --chip {args.chip[0]}x{args.chip[1]})", got=args.search_px)
     orientation = load_orientation(args.orientation, args)
     check_orientation_covers(orientation, [scene], args.orientation, args.allow_uncorrected)
     model = make_model(scene, args.model, orientation)

@@ -172,3 +172,22 @@ def test_degrees_given_under_a_metric_crs_are_named(tmp_path, capsys, crs):
                        SAMPLE / "gcps.csv", "--crs", crs, "--out", tmp_path / "x.csv")
     assert code == 1 and "look like longitude and latitude" in err and crs in err, err
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_targets_refuses_options_that_would_mislead(tmp_path, capsys):
+    """--crs with a corner-reflector CSV (WGS84 by its layout) was ignored silently, and a
+    --search-px beyond half the chip searched the chip's edge: both exit 2, nothing
+    written."""
+    from .conftest import SHARED_FIXTURES
+    nisar = SHARED_FIXTURES / "nisar"
+    if not (nisar / "calib_slc_pass1_5mhz.h5").exists():
+        pytest.skip("no NISAR fixture")
+    base = ["targets", nisar / "calib_slc_pass1_5mhz.h5", "--points",
+            nisar / "ree_corner_reflectors_nisar.csv", "--out", tmp_path / "t.csv"]
+    code, _, err = run(capsys, *base, "--crs", "EPSG:32610")
+    one_error(code, err, "--crs")
+    code, _, err = run(capsys, *base, "--chip", "64", "--search-px", "1000")
+    one_error(code, err, "--search-px")
+    assert not list(tmp_path.iterdir())
+    code, _, err = run(capsys, *base, "--chip", "64", "--search-px", "8")
+    assert code in (0, 1) and "internal error" not in err, err
