@@ -64,6 +64,11 @@ def run(args) -> int:
     model = make_model(scene, args.model, orientation)
     if args.to == "image":
         pts = read_ground_points(args.points)
+        if crs.is_geographic:
+            lat_bad = ~(np.abs(pts.xyz[:, 1]) <= 90.0)
+            if lat_bad.any():     # named as such (it was only 'did not converge')
+                log.warning("%d points have a latitude beyond +-90 deg (y is the latitude in "
+                            "%s): %s", int(lat_bad.sum()), crs.name, _ids(pts.ids, lat_bad))
         ecef = to_ecef(pts.xyz[:, 0], pts.xyz[:, 1], pts.xyz[:, 2], crs)
         proj = model.ground_to_image(ecef)
         # the azimuth time and range the product's annotation gives the point (SPEC 9.7): of

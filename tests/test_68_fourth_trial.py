@@ -191,3 +191,15 @@ def test_targets_refuses_options_that_would_mislead(tmp_path, capsys):
     assert not list(tmp_path.iterdir())
     code, _, err = run(capsys, *base, "--chip", "64", "--search-px", "8")
     assert code in (0, 1) and "internal error" not in err, err
+
+
+def test_a_latitude_beyond_90_is_named(tmp_path, capsys):
+    """Latitude 95 among good points: named as such, its row empty, the batch written."""
+    g = tmp_path / "g.csv"
+    g.write_text((SAMPLE / "gcps.csv").read_text() + "PX,113.04,95,400,0.05,0.05,0.08\n")
+    code, _, err = run(capsys, "project", SAMPLE / "scene.json", "--to", "image", "--points",
+                       g, "--out", tmp_path / "x.csv")
+    assert code == 0, err
+    assert any("latitude beyond" in ln and "PX" in ln for ln in err.splitlines()), err
+    rows = (tmp_path / "x.csv").read_text().splitlines()
+    assert len(rows) == 11 and rows[-1].startswith("PX,,")
