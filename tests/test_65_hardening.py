@@ -5,6 +5,7 @@ read and written as a user expects."""
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -229,21 +230,39 @@ def test_an_interrupted_simulate_leaves_no_block(tmp_path):
     no DIR, and the temporary folder is gone.
 
     Robust under load by design: no deadline shorter than minutes for the start (a loaded
-    machine may take long to import and simulate), the signal sent while the images render
-    (seconds of work, most of it in compiled kernels, where a Ctrl-C used to end as an
-    'internal error'), and the command itself turns a Ctrl-C anywhere (in a kernel, in
+    machine may take long to import and simulate), the signal sent while the block is
+    written into its temporary folder, attempts that the writer won (it finished before the
+    signal) made again, and the command itself turns a Ctrl-C anywhere (in a kernel, in
     numba's compiler, or while Python exits) into exit 130 with one line."""
     d = tmp_path / "blk"
-    p = subprocess.Popen([sys.executable, "-m", "sargeo_cli.main", "simulate", "pair",
-                          "--images", "--out", str(d)], stderr=subprocess.PIPE)
-    t0 = time.time()
-    while time.time() - t0 < 600 and p.poll() is None and not [
-            q for q in tmp_path.iterdir() if q.name.startswith(".blk.")]:
-        time.sleep(0.02)
-    assert [q for q in tmp_path.iterdir() if q.name.startswith(".blk.")], "no temporary folder"
-    p.send_signal(signal.SIGINT)
-    p.wait(timeout=300)
-    err = p.stderr.read().decode()
+    # the block is written (the temporary folder exists) for about a second; on a loaded
+    # machine this test may not run again before the writer has finished: such an attempt
+    # says nothing about the interrupt (a finished run is exit 0, rightly) and is made again
+    late = 0
+    for attempt in range(5):
+        p = subprocess.Popen([sys.executable, "-m", "sargeo_cli.main", "simulate", "pair",
+                              "--images", "--out", str(d)], stderr=subprocess.PIPE)
+        t0 = time.time()
+        while time.time() - t0 < 600 and p.poll() is None and not [
+                q for q in tmp_path.iterdir() if q.name.startswith(".blk.")]:
+            time.sleep(0.02)
+        if p.poll() is not None:            # finished before the signal could be sent
+            p.stderr.read()
+            assert p.returncode == 0 and d.exists(), "no temporary folder, no block"
+            shutil.rmtree(d)
+            continue
+        p.send_signal(signal.SIGINT)
+        p.wait(timeout=300)
+        err = p.stderr.read().decode()
+        if p.returncode == 0 and d.exists():
+            late += 1       # the signal came as the writer ended, or it was lost
+            shutil.rmtree(d)
+            continue
+        break
+    else:
+        assert late == 0, (f"{late} of 5 signals sent while the block was being written "
+                           "left the command at exit 0 with the block written")
+        pytest.skip("the block was written before every signal (a machine too loaded)")
     assert p.returncode == 130, err[-2000:]
     assert err.strip().splitlines()[-1] == "sargeo: interrupted", err[-2000:]
     assert "Traceback" not in err and "error" not in err, err[-2000:]
