@@ -58,6 +58,17 @@ def run(args) -> int:
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not args.overwrite:
         raise InputError(args.out, "--out", "a new or empty folder (or --overwrite)",
                          got="a file" if not out.is_dir() else "a folder with files")
+    if out.is_symlink() or out.resolve() in (Path.cwd().resolve(), *Path.cwd().resolve().parents):
+        # renaming '.' or an ancestor fails (EBUSY); replacing a link replaced the link
+        raise InputError(args.out, "--out", "a new folder, or a block folder given by its own "
+                         "path (not a symbolic link, the current folder or one above it)")
+    if args.overwrite and out.exists() and _is_block(out):
+        extra = sorted(p.name for p in out.iterdir() if p.name not in BLOCK_ENTRIES)
+        if extra:        # files a user added to the block: never deleted
+            raise InputError(args.out, "--overwrite", "a block holding only what sargeo "
+                             "simulate writes (move these out first: "
+                             + ", ".join(extra[:5]) + (" ..." if len(extra) > 5 else "") + ")",
+                             got=f"{len(extra)} other entr{'y' if len(extra) == 1 else 'ies'}")
     if args.overwrite and out.exists() and not _is_block(out) and (
             not out.is_dir() or any(out.iterdir())):
         # --overwrite replaces a block this command wrote, never a folder of other files
@@ -99,6 +110,11 @@ def run(args) -> int:
     log.info("%d scenes, %d points, %d measurements written to %s", len(block.scenes),
              len(block.point_ids), block.meas_point.size, args.out)
     return 0
+
+
+#: what ``sargeo simulate`` writes at the top of a block folder (write_block, write_mixed_block)
+BLOCK_ENTRIES = {"README.md", "scenes", "truth", "images", "dem.tif", "points.csv",
+                 "measurements.csv", "gcp_layouts.json", "control.txt"}
 
 
 def _is_block(folder) -> bool:

@@ -218,10 +218,10 @@ def test_simulate_refuses_a_used_folder_and_overwrite_replaces_it(tmp_path, caps
     (d / "stale.txt").unlink()
     code, _, err = run(capsys, "simulate", "pair", "--out", d)
     assert code == 0, err
-    (d / "stale.txt").write_text("old")              # inside a block: replaced with it
-    code, _, err = run(capsys, "simulate", "pair", "--out", d, "--overwrite")
-    assert code == 0, err
-    assert not (d / "stale.txt").exists() and (d / "dem.tif").exists()
+    before = (d / "dem.tif").stat().st_mtime_ns
+    code, _, err = run(capsys, "simulate", "pair", "--out", d, "--overwrite", "--seed", "1")
+    assert code == 0, err             # a block is replaced (one with a user's files is not:
+    assert (d / "dem.tif").stat().st_mtime_ns != before   # test_68)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 

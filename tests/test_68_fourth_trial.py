@@ -203,3 +203,29 @@ def test_a_latitude_beyond_90_is_named(tmp_path, capsys):
     assert any("latitude beyond" in ln and "PX" in ln for ln in err.splitlines()), err
     rows = (tmp_path / "x.csv").read_text().splitlines()
     assert len(rows) == 11 and rows[-1].startswith("PX,,")
+
+
+def test_simulate_overwrite_keeps_what_a_user_added(tmp_path, capsys, monkeypatch):
+    """A block with a user's files added, the current folder and a link to a block: exit 2,
+    nothing deleted (the files were deleted with the block, '.' was an internal EBUSY, the
+    link was replaced by a folder)."""
+    d = tmp_path / "blk"
+    code, _, err = run(capsys, "-q", "simulate", "pair", "--out", d)
+    assert code == 0, err
+    (d / "my_notes.txt").write_text("precious\n")
+    code, _, err = run(capsys, "simulate", "pair", "--out", d, "--overwrite")
+    one_error(code, err, "my_notes.txt")
+    assert (d / "my_notes.txt").read_text() == "precious\n"
+    (d / "my_notes.txt").unlink()
+    link = tmp_path / "link"
+    link.symlink_to(d)
+    code, _, err = run(capsys, "simulate", "pair", "--out", link, "--overwrite")
+    one_error(code, err, "symbolic link")
+    assert link.is_symlink()
+    here = tmp_path / "here"
+    here.mkdir()
+    monkeypatch.chdir(here)
+    code, _, err = run(capsys, "simulate", "pair", "--out", ".")
+    one_error(code, err, "current folder")
+    assert not list(here.iterdir())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["blk", "here", "link"]
