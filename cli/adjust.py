@@ -122,6 +122,14 @@ def run(args) -> int:
                                       for sc, pr in zip(scenes, opts.scene_priors)}
     _write_outputs(args, problem, result, report, crs)
     print(summary_table(report))
+    s0 = report.get("sigma0")
+    if result.converged and s0 is not None and s0 > 3.0 and not report.get("model_error"):
+        # a converged solution whose residuals are far beyond the measurements' sigmas: a
+        # gross error the plain least squares spread over the block, or sigmas too small
+        log.warning("sigma0 %.3g: the residuals are about %.0f times the measurements' "
+                    "sigmas (gross errors, or --sigma-px too small)%s", s0, s0,
+                    "; the default robust estimation screens and rejects gross errors"
+                    if args.no_robust else "")
     if not result.converged:
         log.warning("the adjustment did not converge: %s", result.reason)
         return 1

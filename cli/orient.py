@@ -6,8 +6,8 @@ each model, and with --resect the least-squares estimation of the scene's Eq. 16
                 [--models leberl,rd,rcp,rcd] [--resect [--model rcd] [--self-calibration]
                 --orientation-out O.json] --json OUT
 
-Exit 0 when done, 1 when the resection did not converge (its outputs are written, the
-report says so, as for `sargeo adjust`), 2 on bad input.
+Exit 0 when done, 1 when the resection did not converge (the report is written and says
+so; the orientation is not, since other commands would apply it), 2 on bad input.
 """
 
 from __future__ import annotations
@@ -84,6 +84,11 @@ def run(args) -> int:
         raise InputError(args.measurements, "point_id",
                          f"measurements of scene '{scene.id}' naming points of {args.points}")
     ids = [meas.point_ids[k] for k in keep]
+    unmeasured = sorted(set(pts.ids) - set(ids))
+    if unmeasured:
+        log.info("%d points of %s have no measurement in scene %s and are not used: %s%s",
+                 len(unmeasured), args.points, scene.id, ", ".join(unmeasured[:10]),
+                 " ..." if len(unmeasured) > 10 else "")
     xyz = pts.xyz[[index[i] for i in ids]]
     ecef = to_ecef(xyz[:, 0], xyz[:, 1], xyz[:, 2], crs)
     line, column = meas.line[keep], meas.column[keep]
@@ -126,9 +131,12 @@ def run(args) -> int:
         if sp:
             # the product's own accuracy weights the resection
             report["resection"]["priors"]["scene"] = sp[0].to_dict()
-        if args.orientation_out:
+        if args.orientation_out and res:
             from sargeo.io.orientation_json import write_orientation
             write_orientation(args.orientation_out, _as_orientation(scene, args.model, res))
+        elif args.orientation_out:     # an orientation that other commands would apply
+            log.warning("%s not written: the resection did not converge",
+                        args.orientation_out)
     write_text(args.json, json.dumps(report, indent=1) + "\n")
     for m, r in report["models"].items():
         log.info("%-7s rms v_x %10.3f px   rms v_y %10.3f px", m, r["rms_x"] or float("nan"),

@@ -150,8 +150,9 @@ def test_project_to_ground_names_points_outside_the_image_and_other_scenes(tmp_p
 
 
 def test_a_resection_that_does_not_converge_is_exit_1(tmp_path, capsys, monkeypatch):
-    """As adjust: the outputs are written, the report says converged false, the exit code
-    is 1 (it was 0 after the warning)."""
+    """The report is written and says converged false, the orientation is not (project
+    applied a non-converged one silently), the exit code is 1 (it was 0 after the
+    warning)."""
     import sargeo.resection as rs
     real = rs.resect
     monkeypatch.setattr(rs, "resect", lambda *a, **k: real(*a, **{**k, "maxiter": 1}))
@@ -162,6 +163,7 @@ def test_a_resection_that_does_not_converge_is_exit_1(tmp_path, capsys, monkeypa
     assert code == 1, err
     assert "did not converge" in err and "Traceback" not in err
     assert json.loads((tmp_path / "r.json").read_text())["resection"]["converged"] is False
+    assert not (tmp_path / "o.json").exists()    # other commands would apply it silently
 
 
 @pytest.mark.parametrize("crs", ["EPSG:32649", "EPSG:3857", "EPSG:4978"])
@@ -229,3 +231,35 @@ def test_simulate_overwrite_keeps_what_a_user_added(tmp_path, capsys, monkeypatc
     one_error(code, err, "current folder")
     assert not list(here.iterdir())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["blk", "here", "link"]
+
+
+def test_orient_says_which_ground_points_have_no_measurement(tmp_path, capsys):
+    g = tmp_path / "g.csv"
+    g.write_text((SAMPLE / "gcps.csv").read_text() + "P99,113.04,34.42,400,0.05,0.05,0.08\n")
+    code, _, err = run(capsys, "orient", SAMPLE / "scene.json", "--points", g,
+                       "--measurements", SAMPLE / "measurements.csv", "--json",
+                       tmp_path / "r.json")
+    assert code == 0, err
+    assert any("no measurement" in ln and "P99" in ln for ln in err.splitlines()), err
+
+
+def test_a_plain_adjustment_far_beyond_its_sigmas_is_warned_about(tmp_path, capsys):
+    """--no-robust over a block with 3 % blunders converges with sigma0 of several: said in
+    a warning that points at the robust default (it was silent, exit 0)."""
+    from sargeo import simulate
+    b = tmp_path / "s"
+    simulate.write_block(simulate.simulate_block(
+        simulate.preset("small", blunder_fraction=0.03), 2), b)
+    outs = ["--out", tmp_path / "o.json", "--report", tmp_path / "r.json", "--points-out",
+            tmp_path / "p.csv"]
+    base = ["adjust", b / "scenes", "--measurements", b / "measurements.csv", "--points",
+            b / "points.csv", "--control", "K001,K009", *outs]
+    code, _, err = run(capsys, *base, "--no-robust")
+    s0 = json.loads((tmp_path / "r.json").read_text())["sigma0"]
+    assert s0 > 3, s0
+    assert any("sigma0" in ln and "robust" in ln for ln in err.splitlines()
+               if "warning" in ln), err
+    code, _, err = run(capsys, *base)           # robust: sigma0 near 1, no such warning
+    assert code == 0, err
+    assert json.loads((tmp_path / "r.json").read_text())["sigma0"] < 1.5
+    assert not any("times the measurements' sigmas" in ln for ln in err.splitlines())

@@ -249,6 +249,10 @@ def _refuse_non_dem(ds, path):
                          "keep orthos out of a --dem folder", got=what)
     if str(ds.dtypes[0]).startswith("complex"):
         raise InputError(path, "band 1", "a DEM of real heights", got=ds.dtypes[0])
+    if ds.count > 1:      # an image or an RGB rendering rather than a DEM: said, not refused
+        import logging
+        logging.getLogger(__name__).warning("%s has %d bands: band 1 is read as the heights",
+                                            path, ds.count)
 
 
 def _dem_crs(datasets) -> pyproj.CRS:
