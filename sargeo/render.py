@@ -88,17 +88,20 @@ def image_to_dem(model, line, column, dem: Dem, tol_m: float = 1e-6,
     conv = np.zeros(n, dtype=bool)
     iters = np.zeros(n, dtype=np.int64)
     active = np.flatnonzero(np.isfinite(x))
+    ka = np.zeros(n, dtype=bool)   # the residual known (on the DEM) at a, b
+    kb = np.zeros(n, dtype=bool)
     if active.size:
         ends = np.concatenate([a[active], b[active]])
         g, _ = residuals(ends, np.concatenate([active, active]), slope=False)
         ga, gb = g[:active.size], g[active.size:]
+        ka[active], kb[active] = np.isfinite(ga), np.isfinite(gb)
         active = active[~(ga > 0) & ~(gb < 0)]
     for _ in range(maxiter):
         if active.size == 0:
             break
         g, dg = residuals(np.ascontiguousarray(x[active]), active)
         keep = np.empty(active.size, dtype=bool)
-        render_kernels.bracketed_step(active, g, dg, x, a, b, tol, iters, conv, keep)
+        render_kernels.bracketed_step(active, g, dg, x, a, b, ka, kb, tol, iters, conv, keep)
         active = active[keep]
     out = np.empty((n, 3))
     render_kernels.points_at(geo, sinb, x, conv, out)

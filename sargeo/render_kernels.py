@@ -312,24 +312,37 @@ def dem_residuals(h, dh, href, delta, g, dg):
 
 
 @nb.njit(cache=True, nogil=True)
-def bracketed_step(idx, g, dg, x, a, b, tol, iters, conv, keep):
+def bracketed_step(idx, g, dg, x, a, b, ka, kb, tol, iters, conv, keep):
     """One step of solvers.newton_bracketed for the active elements idx (g, dg their
-    residuals at x[idx]); ``keep[j]`` tells whether idx[j] stays active."""
+    residuals at x[idx]; ka, kb whether the residual is known (finite) at the bracket's
+    ends); ``keep[j]`` tells whether idx[j] stays active."""
     for j in range(idx.size):
         i = idx[j]
         xa = x[i]
-        if g[j] < 0:
+        fin = math.isfinite(g[j])
+        # off the DEM (NaN) with one end on it: shrink to that end's side (solvers)
+        nan_a = (not fin) and kb[i] and not ka[i]
+        nan_b = (not fin) and ka[i] and not kb[i]
+        if fin and g[j] < 0:
             a[i] = xa
-        else:
+            ka[i] = True
+        elif fin:
+            b[i] = xa
+            kb[i] = True
+        elif nan_a:
+            a[i] = xa
+        elif nan_b:
             b[i] = xa
         step = 0.0 if g[j] == 0 else (g[j] / dg[j] if dg[j] > 0 else math.nan)
         xn = xa - step
+        small = abs(step) < tol[i]
         if not (xn > a[i] and xn < b[i]):
             # a Newton step below tol is converged at the bracket's end (solvers)
-            xn = min(max(xn, a[i]), b[i]) if abs(step) < tol[i] else 0.5 * (a[i] + b[i])
+            xn = min(max(xn, a[i]), b[i]) if small else 0.5 * (a[i] + b[i])
         iters[i] += 1
-        bad = not math.isfinite(g[j])
-        done = (abs(xn - xa) < tol[i] or b[i] - a[i] < tol[i]) and not bad
+        bad = not (fin or nan_a or nan_b)
+        done = ((abs(xn - xa) < tol[i] or b[i] - a[i] < tol[i]) and fin
+                and ((ka[i] and kb[i]) or small))
         x[i] = xn
         if done:
             conv[i] = True
