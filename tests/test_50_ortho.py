@@ -3,6 +3,7 @@ output pixel centre (rasterio's own centre convention, pyproj, an analytic DEM p
 what the orthoimage holds; this catches every half-pixel and corner/centre slip."""
 
 import numpy as np
+import pyproj
 import pytest
 import rasterio
 from rasterio.transform import from_origin
@@ -521,3 +522,48 @@ def test_dem_coverage_of_a_flat_dem_is_the_whole_image(sample_flat):
     model, dems = sample_flat
     for dem in dems.values():
         assert geocode.dem_coverage(model, dem).fraction == 1.0
+
+
+@pytest.mark.parametrize("spike", ["centre_2000", "outside_2000", "centre_32767",
+                                   "outside_32767", "centre_3500"])
+@pytest.mark.parametrize("compiled", [False, True], ids=["image_to_ground", "image_to_dem"])
+def test_image_to_dem_with_a_single_spike_solves_every_other_point(sample_flat, spike,
+                                                                   compiled):
+    """The flat 350 m DEM with ONE pixel raised: 2000 m at the image centre or at the DEM's
+    corner (outside the footprint), an unflagged nodata value 32767, or 3500 m (above the
+    sensor). The bracket's high end from the DEM's maximum reached look angles whose ground
+    points lie off the DEM (NaN), and a trial point there dropped the point: 21 of 49 unsolved
+    at 2000 m, 42 at 32767, all at 3500 m. Every point whose flat-DEM solution is not within
+    a few pixels of the spike solves, on the DEM surface, back at its pixel."""
+    from sargeo.io.raster import Dem
+    from sargeo.render import image_to_dem
+    model, dems = sample_flat
+    flat = dems["flat"]
+    where, value = spike.split("_")
+    h = np.array(flat.heights_m, dtype=float, copy=True)
+    r, c = (130, 130) if where == "centre" else (0, 0)
+    h[r, c] = float(value)
+    dem = Dem(h, flat.transform, flat.crs)
+    im = model.scene.image
+    ll, cc = np.meshgrid(np.linspace(0, im.lines - 1, 7), np.linspace(0, im.columns - 1, 7),
+                         indexing="ij")
+    ll, cc = ll.ravel(), cc.ravel()
+    solve = (lambda d: image_to_dem(model, ll, cc, d)) if compiled else (
+        lambda d: image_to_ground(model, ll, cc, dem=d))
+    g0 = solve(flat)
+    assert g0.converged.all()
+    # the flat solutions' DEM pixel (row, column); those within 3 pixels of the spike may
+    # rightly meet its flanks (or miss it) and are not judged
+    lon0, lat0, _ = from_ecef(g0.ecef)
+    x, y = transform_xy(lon0, lat0, pyproj.CRS.from_epsg(4326), flat.crs)
+    col, row = flat.index_of(x, y)
+    judged = np.hypot(row - r, col - c) > 3
+    assert judged.sum() >= 45
+    g = solve(dem)
+    bad = judged & ~g.converged
+    assert not bad.any(), f"{bad.sum()} of {judged.sum()} points unsolved"
+    lon, lat, hh = from_ecef(g.ecef[judged])
+    np.testing.assert_allclose(hh, dem.sample_geodetic(lon, lat), atol=0.01)
+    back = model.ground_to_image(g.ecef[judged])
+    assert back.valid.all()
+    assert np.max(np.hypot(back.line - ll[judged], back.column - cc[judged])) < 1e-3
