@@ -263,3 +263,20 @@ def test_a_plain_adjustment_far_beyond_its_sigmas_is_warned_about(tmp_path, caps
     assert code == 0, err
     assert json.loads((tmp_path / "r.json").read_text())["sigma0"] < 1.5
     assert not any("times the measurements' sigmas" in ln for ln in err.splitlines())
+
+
+@pytest.mark.parametrize("address", ["nonsense", "http://head:8786", "tcp://head",
+                                     "tcp://head:8786/path"])
+def test_a_scheduler_that_is_no_address_is_refused_before_any_client(tmp_path, capsys,
+                                                                     monkeypatch, address):
+    """No dask Client is made for a --scheduler that is no address: a failed Client,
+    garbage-collected while the next one started, deadlocked the test loop for good."""
+    import dask.distributed
+
+    def no_client(*a, **k):
+        raise AssertionError("a Client was made")
+    monkeypatch.setattr(dask.distributed, "Client", no_client)
+    code, _, err = run(capsys, "ortho", S / "scene.json", "--dem", S / "dem.tif",
+                       "--out-dir", tmp_path / "o", "--scheduler", address)
+    one_error(code, err, "tcp://HOST:PORT")
+    assert not (tmp_path / "o").exists()

@@ -34,6 +34,25 @@ class SerialExecutor:
         self.close()
 
 
+def _check_scheduler_address(address: str):
+    """InputError for a --scheduler that is no dask address ([tcp|tls|ws|wss|ucx]://HOST:PORT),
+    before any Client is made: a failed Client, garbage-collected while the next one starts
+    its event loop (a test calling the command twice in one process), deadlocked in its
+    ``__del__``."""
+    import re
+    if not re.fullmatch(r"((tcp|tls|ws|wss|ucx)://)?(\[[0-9A-Fa-f:.]+\]|[^\s/:\[\]]+):\d{1,5}",
+                        address.strip()):
+        raise InputError("--scheduler", "address", "the tcp://HOST:PORT (or tls://, ws://, "
+                         "wss://) of a running dask scheduler", got=address)
+
+
+def _collect_failed_client():
+    """Finalise a Client that failed to connect now, outside any other Client's start (its
+    ``__del__`` stops its loop runner, which a starting Client holds locked)."""
+    import gc
+    gc.collect()
+
+
 class DaskExecutor:
     """Runs tasks on dask.distributed: one task per item, at most ``in_flight`` submitted at
     a time (so a block of 100,000 tiles does not flood the scheduler), each retried up to
@@ -49,15 +68,18 @@ class DaskExecutor:
         self.cluster = None
         self.retries = retries
         if scheduler:
+            _check_scheduler_address(scheduler)
             try:
                 # not the default client: a failed one is never closed at exit (a hang)
                 self.client = Client(scheduler, timeout=f"{timeout_s}s", set_as_default=False)
             except ValueError as exc:      # not an address: no scheme, no port
+                _collect_failed_client()
                 raise InputError("--scheduler", "address", "the tcp://HOST:PORT (or tls://, "
                                  "ws://, wss://) of a running dask scheduler",
                                  got=f"{scheduler} ({str(exc).split(' in address')[0]})"
                                  ) from None
             except (OSError, TimeoutError) as exc:
+                _collect_failed_client()
                 raise InputError("--scheduler", "address", "a reachable dask scheduler",
                                  got=f"{scheduler} ({type(exc).__name__} after "
                                      f"{timeout_s:g} s)") from None
