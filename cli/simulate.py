@@ -58,7 +58,8 @@ def run(args) -> int:
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not args.overwrite:
         raise InputError(args.out, "--out", "a new or empty folder (or --overwrite)",
                          got="a file" if not out.is_dir() else "a folder with files")
-    if out.is_symlink() or out.resolve() in (Path.cwd().resolve(), *Path.cwd().resolve().parents):
+    here = Path.cwd().resolve()
+    if out.is_symlink() or out.resolve() in (here, *here.parents):
         # renaming '.' or an ancestor fails (EBUSY); replacing a link replaced the link
         raise InputError(args.out, "--out", "a new folder, or a block folder given by its own "
                          "path (not a symbolic link, the current folder or one above it)")

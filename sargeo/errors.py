@@ -6,6 +6,7 @@ or an argument), the field and what was expected, so the CLI can print it as one
 
 from __future__ import annotations
 
+import contextlib
 import threading
 
 
@@ -32,6 +33,20 @@ class InputError(SargeoError, ValueError):
                 text = text[:77] + "..."
             msg += f", got {text}"
         super().__init__(msg)
+
+
+@contextlib.contextmanager
+def scene_checks_of(source):
+    """Inside, an InputError of a value object's own check (source "scene": the checks of
+    :class:`sargeo.scene.Scene`, ``ImageGrid`` and the like) is raised again naming
+    ``source``, the product it was read from, with its field kept; any other passes as it
+    is."""
+    try:
+        yield
+    except InputError as exc:
+        if exc.source != "scene":
+            raise
+        raise InputError(source, exc.field, exc.expected, exc.got) from None
 
 
 class SolverError(SargeoError):

@@ -39,11 +39,19 @@ def cocone_frame(model: SensorModel, line, column):
     return s, e, n1, n2, rng, sinb, cosb, gs
 
 
-def dem_height_range(dem) -> tuple:
-    """(lowest, highest) ellipsoidal height of ``dem`` (its geoid offset added): every
-    intersection with it lies between them."""
+def dem_look_bracket(theta_at_height, dem) -> tuple:
+    """(lo, hi, start) look angles of the DEM intersection, from ``theta_at_height`` (an
+    ellipsoidal height -> each point's look angle, NaN where its range does not reach it):
+    the angles of the DEM's lowest and highest heights (its geoid offset added), 1 m wider so
+    that the ends are strictly below and above even a flat DEM, 0 and pi/2 where the range
+    does not reach them; the start at the mean of the two heights."""
     off = float(dem.geoid_offset_m)
-    return float(np.nanmin(dem.heights_m)) + off, float(np.nanmax(dem.heights_m)) + off
+    hmin = float(np.nanmin(dem.heights_m)) + off
+    hmax = float(np.nanmax(dem.heights_m)) + off
+    lo = theta_at_height(hmin - 1.0)
+    hi = theta_at_height(hmax + 1.0)
+    return (np.where(np.isfinite(lo), lo, 0.0), np.where(np.isfinite(hi), hi, np.pi / 2),
+            theta_at_height(0.5 * (hmin + hmax)))
 
 
 def image_to_ground(model: SensorModel, line, column, height=None, dem=None,
@@ -96,12 +104,7 @@ def image_to_ground(model: SensorModel, line, column, height=None, dem=None,
         # bisections on the terrain: those of [0, pi/2] land far off the DEM, where the
         # residual is unknown and the point was given up (next to a spike, where the slope
         # of the bilinear DEM spoils the Newton step).
-        hmin, hmax = dem_height_range(dem)
-        lo = theta_at_height(hmin - 1.0).x
-        hi = theta_at_height(hmax + 1.0).x
-        lo = np.where(np.isfinite(lo), lo, 0.0)
-        hi = np.where(np.isfinite(hi), hi, np.pi / 2)
-        mid = theta_at_height(0.5 * (hmin + hmax)).x
+        lo, hi, mid = dem_look_bracket(lambda h: theta_at_height(h).x, dem)
 
         def fun(theta, idx):
             p, dp = point(theta, idx)

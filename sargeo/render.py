@@ -16,7 +16,7 @@ import numpy as np
 from . import render_kernels
 from .geodesy import enu_basis, geodetic
 from .io.raster import Dem
-from .projection import GroundSolution, cocone_frame, dem_height_range, image_to_ground
+from .projection import GroundSolution, cocone_frame, dem_look_bracket, image_to_ground
 from .sensors import SensorModel
 
 
@@ -52,7 +52,6 @@ def image_to_dem(model, line, column, dem: Dem, tol_m: float = 1e-6,
                                                cosb[:, None]], axis=1))
     sinb = np.ascontiguousarray(sinb, dtype=float)
     tol = np.ascontiguousarray(tol_m / np.maximum(rng, 1.0), dtype=float)
-    hmin, hmax = dem_height_range(dem)
     rho_s = np.ascontiguousarray(np.linalg.norm(s, axis=1))
     hs = np.ascontiguousarray(gs[:, 2])
 
@@ -60,7 +59,7 @@ def image_to_dem(model, line, column, dem: Dem, tol_m: float = 1e-6,
         out = np.empty(n)
         render_kernels.theta_at_height(geo, sinb, rho_s, hs, hgt, tol, maxiter, out)
         return out
-    mid = theta_at(0.5 * (hmin + hmax))
+    a, b, mid = dem_look_bracket(theta_at, dem)
     delta = 1e-6
 
     def residuals(theta, idx, slope=True):
@@ -77,12 +76,7 @@ def image_to_dem(model, line, column, dem: Dem, tol_m: float = 1e-6,
         render_kernels.dem_residuals(h, dh, href, delta, g, dg)
         return g, dg
 
-    # solvers.newton_bracketed between the look angles of the DEM's lowest and highest
-    # heights, 1 m wider ([0, pi/2] where the range does not reach them), started at ``mid``
-    a = theta_at(hmin - 1.0)
-    b = theta_at(hmax + 1.0)
-    a = np.where(np.isfinite(a), a, 0.0)
-    b = np.where(np.isfinite(b), b, np.pi / 2)
+    # solvers.newton_bracketed in the bracket [a, b] of dem_look_bracket, started at ``mid``
     x = np.where(np.isfinite(mid), mid, 0.5 * (a + b))
     x = np.where((x > a) & (x < b), x, 0.5 * (a + b))
     conv = np.zeros(n, dtype=bool)

@@ -25,3 +25,21 @@ def s1_annotations():
 def rng():
     import numpy as np
     return np.random.default_rng(12345)
+
+
+def run_cli(capsys, *argv):
+    """(exit code, stdout, stderr) of ``sargeo ARGV`` run in this process."""
+    from sargeo_cli.main import main
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def one_error(code, err, expect, want=2):
+    """The one error line of a refused command: exit ``want``, exactly one ': error:' line,
+    containing ``expect``, no traceback and no internal error."""
+    assert code == want, err
+    errs = [ln for ln in err.strip().splitlines() if ": error:" in ln]
+    assert len(errs) == 1 and expect in errs[0], err
+    assert "Traceback" not in err and "internal error" not in err
+    return errs[0]

@@ -13,28 +13,13 @@ import numpy as np
 import pytest
 import rasterio
 
-from sargeo_cli.main import main
 
-from .conftest import FIXTURES, ROOT, SHARED_FIXTURES
+from .conftest import FIXTURES, ROOT, SHARED_FIXTURES, one_error, run_cli as run
 
 SAMPLE = ROOT / "sample_data"
 S = SAMPLE / "ortho"
 ORTHO = ["ortho", S / "scene.json", "--dem", S / "dem.tif", "--orientation",
          S / "orientation.json"]
-
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
-def one_error(code, err, expect, want=2):
-    assert code == want, err
-    errs = [ln for ln in err.strip().splitlines() if ": error:" in ln]
-    assert len(errs) == 1 and expect in errs[0], err
-    assert "Traceback" not in err and "internal error" not in err
-    return errs[0]
 
 
 def _digest(path):

@@ -9,26 +9,10 @@ import shutil
 import numpy as np
 import pytest
 
-from sargeo_cli.main import main
-
-from .conftest import ROOT
+from .conftest import ROOT, one_error, run_cli as run
 
 SAMPLE = ROOT / "sample_data"
 S = SAMPLE / "ortho"
-
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
-def one_error(code, err, expect, want=2):
-    assert code == want, err
-    errs = [ln for ln in err.strip().splitlines() if ": error:" in ln]
-    assert len(errs) == 1 and expect in errs[0], err
-    assert "Traceback" not in err and "internal error" not in err
-    return errs[0]
 
 
 def _lines(path):

@@ -53,13 +53,9 @@ def read_scene(path, propagation: bool = True, frequency=None, polarization=None
 
     A check of the scene's own value objects (an error whose source is "scene") that a reader
     lets through is raised again naming the product (the field kept)."""
-    from ..errors import InputError
-    try:
+    from ..errors import scene_checks_of
+    with scene_checks_of(path):
         return _read_scene(path, propagation, frequency, polarization, swath)
-    except InputError as exc:
-        if exc.source != "scene":
-            raise
-        raise InputError(path, exc.field, exc.expected, exc.got) from None
 
 
 def _read_scene(path, propagation, frequency, polarization, swath):

@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, scene_checks_of
 from ..scene import SPEED_OF_LIGHT, Doppler, ImageGrid, Radar, Scene, Trajectory
 from .detect import head as head_bytes
 from .xmldoc import count, positive, seconds
@@ -268,7 +268,7 @@ def read_scene(path) -> Scene:
         raise InputError(js.path, g + "delta_line_time", "a non-zero line time (s)",
                          got=interval)
     doppler = _range_doppler(js, lines, interval, r0, r0 + (columns - 1) * dr)
-    try:
+    with scene_checks_of(js.path):
         image = ImageGrid(lines=lines, columns=columns, first_line_time_s=t0,
                           line_interval_s=interval, near_range_m=r0, range_pixel_m=dr,
                           azimuth_pixel_m=js.positive("collect.image.pixel_spacing_row",
@@ -279,8 +279,6 @@ def read_scene(path) -> Scene:
                                                         image.time_span_s[1] + 0.5)),
                      raster=raster, source=str(p),
                      calibration=cal)
-    except InputError as exc:
-        raise InputError(js.path, exc.field, exc.expected, exc.got) from None
 
 
 def _pfa_scene(js, p, epoch, f0, look, lines, columns, cal, raster, scene_id, sensor):
@@ -310,8 +308,6 @@ def _pfa_scene(js, p, epoch, f0, look, lines, columns, cal, raster, scene_id, se
         image_plane="SLANT",
         polar_ang=js.poly(g + "polar_angle_polynomial", 1),
         ksf=js.poly(g + "spatial_frequency_scale_factor_polynomial", 1), transposed=True)
-    try:
+    with scene_checks_of(js.path):
         scene = to_scene(geo)
-    except InputError as exc:
-        raise InputError(js.path, exc.field, exc.expected, exc.got) from None
     return replace(scene, id=scene_id, sensor=sensor, calibration=cal)

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, scene_checks_of
 from ..scene import SPEED_OF_LIGHT, Doppler, ImageGrid, Radar, Scene, Trajectory
 from .detect import head as head_bytes
 from .xmldoc import XmlDoc, count, positive, seconds
@@ -319,15 +319,13 @@ def _scene(src, path: Path, propagation: bool) -> Scene:
     order = np.argsort(ts)
     ts, pos, vel = ts[order], pos[order], vel[order]
     keep = np.concatenate([[True], np.diff(ts) > 0])
-    try:
+    with scene_checks_of(src.path):
         image = ImageGrid(lines=lines, columns=columns, first_line_time_s=0.0,
                           line_interval_s=interval, near_range_m=near,
                           range_pixel_m=0.5 * SPEED_OF_LIGHT / fs,
                           azimuth_pixel_m=_positive(src, "azimuth_spacing", "spacing", "m"),
                           ground_range=ground_range, ground_pixel_m=ground_pixel,
                           range_delay_m=delay)
-    except InputError as exc:
-        raise InputError(src.path, exc.field, exc.expected, exc.got) from None
     cal = None
     if src.has("calibration_factor"):
         from ..calibration import Calibration
@@ -341,11 +339,9 @@ def _scene(src, path: Path, propagation: bool) -> Scene:
     sensor = src.text("satellite_name") + "-" + (src.text("acquisition_mode")
                                                  if src.has("acquisition_mode") else level)
     scene_id = src.text("product_name") if src.has("product_name") else path.stem
-    try:
+    with scene_checks_of(src.path):
         return Scene(id=scene_id, sensor=sensor, epoch=str(epoch) + "Z",
                      radar=Radar(SPEED_OF_LIGHT / f0, look), image=image,
                      doppler=Doppler.zero(), trajectory=Trajectory(ts[keep], pos[keep],
                                                                   vel[keep]),
                      raster=raster, source=str(path), calibration=cal)
-    except InputError as exc:
-        raise InputError(src.path, exc.field, exc.expected, exc.got) from None

@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, scene_checks_of
 from ..scene import SPEED_OF_LIGHT, Doppler, GroundRangeRecord, ImageGrid, Radar, Scene
 from .detect import head as head_bytes
 from .groundrange import record_from_grsr
@@ -281,13 +281,11 @@ def read_scene(path) -> Scene:
         log.debug("%s: atmosphericPropagationDelay %s us annotated with atmosphericCorrection "
                  "%s: not applied (the product's geolocation leaves it out)", doc.path,
                  delay.text.strip(), doc.root.findtext(sp + "atmosphericCorrection", "?"))
-    try:
+    with scene_checks_of(doc.path):
         image = ImageGrid(lines=lines, columns=columns, first_line_time_s=t0,
                           line_interval_s=interval, near_range_m=near, range_pixel_m=range_pixel,
                           azimuth_pixel_m=azimuth_px, ground_range=ground_range,
                           ground_pixel_m=ground_pixel)
-    except InputError as exc:
-        raise InputError(doc.path, exc.field, exc.expected, exc.got) from None
     svs = doc.root.findall("sourceAttributes/orbitAndAttitude/orbitInformation/stateVector")
     if len(svs) < 3:
         raise InputError(doc.path, "sourceAttributes/orbitAndAttitude/orbitInformation/"
@@ -311,10 +309,8 @@ def read_scene(path) -> Scene:
     folder = xml.parent.parent.name if xml.parent.name == "metadata" else xml.parent.name
     sensor = (f"{doc.text('sourceAttributes/satellite')}-"
               f"{doc.root.findtext('sourceAttributes/beamModeMnemonic', '').strip() or 'SAR'}")
-    try:
+    with scene_checks_of(doc.path):
         return Scene(id=folder or xml.stem, sensor=sensor, epoch=str(epoch) + "Z",
                      radar=Radar(SPEED_OF_LIGHT / f0, look), image=image,
                      doppler=Doppler.zero(), trajectory=trajectory, raster=raster,
                      source=str(xml), calibration=cal)
-    except InputError as exc:
-        raise InputError(doc.path, exc.field, exc.expected, exc.got) from None

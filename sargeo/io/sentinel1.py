@@ -20,7 +20,7 @@ import numpy as np
 
 from ..accuracy import orbit_accuracy
 from ..calibration import S1_VECTORS, Calibration, NoiseBlock, NoiseLut
-from ..errors import InputError
+from ..errors import InputError, scene_checks_of
 from .xmldoc import XmlDoc, has_root, seconds
 from ..scene import (SPEED_OF_LIGHT, Burst, Doppler, GroundRangeRecord, ImageGrid, Radar, Scene,
                      Trajectory)
@@ -226,14 +226,12 @@ def read_scene(path) -> Scene:
             tau_ref = _estimate_tau_ref(doc, epoch, ati, bursts)
         ref_range = 0.5 * SPEED_OF_LIGHT * tau_ref
 
-    try:
+    with scene_checks_of(path):
         image = ImageGrid(lines=lines, columns=samples, first_line_time_s=0.0,
                           line_interval_s=ati, near_range_m=0.5 * SPEED_OF_LIGHT * tau0,
                           range_pixel_m=SPEED_OF_LIGHT / (2.0 * fs), azimuth_pixel_m=aps,
                           bistatic_reference_range_m=ref_range, ground_range=ground_range,
                           ground_pixel_m=ground_pixel, bursts=bursts)
-    except InputError as exc:
-        raise InputError(path, exc.field, exc.expected, exc.got) from None
     mission = doc.text("adsHeader/missionId")
     scene_id = Path(path).stem
     # errors in the calibration and noise files name those files
@@ -241,7 +239,7 @@ def read_scene(path) -> Scene:
     cal = read_calibration(cal_file) if cal_file.exists() else None
     if cal is not None and noise_path(path).exists():
         cal = replace(cal, noise=read_noise(noise_path(path)))
-    try:
+    with scene_checks_of(path):
         meas = measurement_path(path)
         orbit_source = doc.root.findtext("imageAnnotation/processingInformation/orbitSource")
         return Scene(id=scene_id, sensor=f"{mission}-{swath}", epoch=str(epoch) + "Z",
@@ -250,8 +248,6 @@ def read_scene(path) -> Scene:
                      source=str(path), calibration=cal,
                      pos_accuracy=orbit_accuracy("sentinel-1", orbit_source or ""),
                      raster=f"../measurement/{meas.name}" if meas is not None else None)
-    except InputError as exc:
-        raise InputError(path, exc.field, exc.expected, exc.got) from None
 
 
 def _estimate_tau_ref(doc: _Doc, epoch, ati: float, bursts) -> float:

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration import Calibration
-from ..errors import InputError
+from ..errors import InputError, scene_checks_of
 from ..scene import Doppler, ImageGrid, Radar, Scene, Trajectory
 from ..sicd_grid import SicdGeometry
 from .xmldoc import count, positive
@@ -230,9 +230,5 @@ def to_scene(g: SicdGeometry):
 def read_scene(path):
     """The :class:`sargeo.scene.Scene` of a SICD NITF or XML (see :func:`to_scene`)."""
     g = read_sicd(path)
-    try:
+    with scene_checks_of(path):
         return to_scene(g)
-    except InputError as exc:
-        if exc.source != "scene":
-            raise
-        raise InputError(path, exc.field, exc.expected, exc.got) from None

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..accuracy import orbit_accuracy
-from ..errors import InputError
+from ..errors import InputError, scene_checks_of
 from ..scene import (SPEED_OF_LIGHT, Doppler, GroundRangeRecord, ImageGrid, Radar, Scene,
                      Trajectory)
 from .xmldoc import XmlDoc, has_root, seconds
@@ -211,12 +211,8 @@ def _mgd_record(doc: XmlDoc, tau0: float, tau1: float) -> GroundRangeRecord:
 def read_scene(path, propagation: bool = True) -> Scene:
     """The scene of a TerraSAR-X / TanDEM-X / PAZ L1B product XML (module docstring), with the
     GEOREF's signal-propagation corrections unless ``propagation`` is False."""
-    try:
+    with scene_checks_of(path):       # the Scene's own checks name the product XML
         return _scene(path, propagation)
-    except InputError as exc:
-        if exc.source != "scene":       # the Scene's own check: name the product XML
-            raise
-        raise InputError(path, exc.field, exc.expected, exc.got) from None
 
 
 def _scene(path, propagation: bool) -> Scene:
