@@ -25,7 +25,9 @@ State layout (one row per time, ``NS`` columns), all ECEF:
 
 from __future__ import annotations
 
+import contextlib
 import math
+import threading
 
 import numba as nb
 import numpy as np
@@ -344,13 +346,32 @@ def _twins(fn):
             nb.njit(cache=True, nogil=True)(copy("_serial")))
 
 
+#: per thread: whether the prange kernels run serially (:func:`serial_kernels`)
+_LOCAL = threading.local()
+
+
+@contextlib.contextmanager
+def serial_kernels():
+    """Within: this thread's prange kernels run their serial twins (for threads that each
+    compute their own tiles: one parallel team per tile would oversubscribe the cores)."""
+    before = getattr(_LOCAL, "serial", False)
+    _LOCAL.serial = True
+    try:
+        yield
+    finally:
+        _LOCAL.serial = before
+
+
 def _sized(size_of, threshold: int = 20000):
     """Compile a prange kernel twice: parallel for batches above ``threshold`` items (by
-    ``size_of`` of the arguments), serial below (thread start-up costs more than they do)."""
+    ``size_of`` of the arguments), serial below (thread start-up costs more than they do)
+    and within :func:`serial_kernels`."""
     def wrap(fn):
         par, ser = _twins(fn)
 
         def call(*args):
+            if getattr(_LOCAL, "serial", False):
+                return ser(*args)
             return (par if size_of(*args) > threshold else ser)(*args)
         call.__doc__ = fn.__doc__
         call.__name__ = fn.__name__

@@ -13,7 +13,7 @@ import numpy as np
 from . import _kernel_cache  # noqa: F401 - the kernel cache, before any kernel
 
 from .kernels import _sized
-from .raster_kernels import bilinear_at, node_cells, node_row, node_values
+from .raster_kernels import bilinear_at, node_cells, node_row
 
 
 @_sized(lambda node_r, node_c, nodes, *a: a[-2] * a[-1])
@@ -28,25 +28,38 @@ def interpolated_lut(node_r, node_c, nodes, dem, geoid_offset_m, h0, h1, h2, lin
     out_l = np.empty((rows, cols))
     out_c = np.empty((rows, cols))
     cj, cw = node_cells(node_c, cols)
-    d01 = (h0 - h1) * (h0 - h2)
-    d10 = (h1 - h0) * (h1 - h2)
-    d20 = (h2 - h0) * (h2 - h1)
+    ncn = nodes.shape[2]
+    i0 = 1.0 / ((h0 - h1) * (h0 - h2))
+    i1 = 1.0 / ((h1 - h0) * (h1 - h2))
+    i2 = 1.0 / ((h2 - h0) * (h2 - h1))
     for i in nb.prange(rows):
         q, rw = node_row(node_r, i)
-        v = np.empty(8)
+        # the 8 node layers interpolated to this row once; per pixel only along the row
+        rv = np.empty((ncn, 8))
+        for j in range(ncn):
+            for L in range(8):
+                rv[j, L] = nodes[L, q, j] * (1.0 - rw) + nodes[L, q + 1, j] * rw
         for k in range(cols):
-            node_values(nodes, q, rw, cj[k], cw[k], v)
-            h = bilinear_at(dem, v[0], v[1])
+            j = cj[k]
+            w = cw[k]
+            u = 1.0 - w
+            h = bilinear_at(dem, rv[j, 0] * u + rv[j + 1, 0] * w,
+                            rv[j, 1] * u + rv[j + 1, 1] * w)
             if not h == h:
                 out_l[i, k] = math.nan
                 out_c[i, k] = math.nan
                 continue
             h += geoid_offset_m
-            w0 = (h - h1) * (h - h2) / d01
-            w1 = (h - h0) * (h - h2) / d10
-            w2 = (h - h0) * (h - h1) / d20
-            ln = w0 * v[2] + w1 * v[3] + w2 * v[4]
-            cl = w0 * v[5] + w1 * v[6] + w2 * v[7]
+            a = h - h0
+            b = h - h1
+            c = h - h2
+            w0 = b * c * i0
+            w1 = a * c * i1
+            w2 = a * b * i2
+            ln = (w0 * (rv[j, 2] * u + rv[j + 1, 2] * w) + w1 * (rv[j, 3] * u + rv[j + 1, 3] * w)
+                  + w2 * (rv[j, 4] * u + rv[j + 1, 4] * w))
+            cl = (w0 * (rv[j, 5] * u + rv[j + 1, 5] * w) + w1 * (rv[j, 6] * u + rv[j + 1, 6] * w)
+                  + w2 * (rv[j, 7] * u + rv[j + 1, 7] * w))
             if (ln >= -0.5 and ln <= lines - 0.5 and cl >= -0.5 and cl <= columns - 0.5):
                 out_l[i, k] = ln
                 out_c[i, k] = cl

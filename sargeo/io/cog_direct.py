@@ -352,9 +352,15 @@ class CogBuilder:
         from concurrent.futures import ThreadPoolExecutor
         data = np.ascontiguousarray(data, dtype=np.float32)
         if self.pool is None:
-            self.pool = ThreadPoolExecutor(1)
+            import os
+            import threading
+            # GDAL compresses without the GIL: one encoder per core keeps every core busy
+            # while the caller computes the next tiles (deflate costs as much as the tile)
+            self.workers = max(1, min(4, os.cpu_count() or 1))
+            self.pool = ThreadPoolExecutor(self.workers)
+            self.lock = threading.Lock()
             self.spill = open(self.folder / "blocks.bin", "wb")
-        while len(self.pending) >= 2:
+        while len(self.pending) >= 2 * self.workers:
             self.pending.pop(0).result()
         self.pending.append(self.pool.submit(self._encode, data, r0, c0))
         if self.pyr is not None:
@@ -363,10 +369,11 @@ class CogBuilder:
     def _encode(self, data, r0, c0):
         blocks = encode_blocks(data, self.layout)
         refs = []
-        for blk in blocks:
-            refs.append((str(self.folder / "blocks.bin"), self.spill.tell(), len(blk)))
-            self.spill.write(blk)
-        self._place(r0, c0, data.shape[2], refs)
+        with self.lock:
+            for blk in blocks:
+                refs.append((str(self.folder / "blocks.bin"), self.spill.tell(), len(blk)))
+                self.spill.write(blk)
+            self._place(r0, c0, data.shape[2], refs)
 
     def _place(self, r0, c0, cols, refs):
         b = self.layout.block
@@ -405,13 +412,20 @@ class CogBuilder:
                                   np.float32), last=self.fed == self.layout.height)
 
     # -- the file
+    def close(self):
+        """Stop the encoders (the tiles not yet encoded are dropped) and close the block
+        spill; idempotent (what :meth:`finish` does first, and what a failed run needs)."""
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.spill.close()
+            self.pool = None
+
     def finish(self, out_path, crs_wkt: str, transform, descriptions, tags=None):
         """Write the COG ``out_path`` (atomically)."""
         for f in self.pending:
             f.result()
-        if self.pool is not None:
-            self.pool.shutdown()
-            self.spill.close()
+        self.pending = []
+        self.close()
         levels = []
         if self.pyr is not None:
             if self.strip is not None:
@@ -432,12 +446,20 @@ class CogBuilder:
         _write(Path(out_path), lay, geo, coding, self.src, nan_block, levels)
 
 
+#: the transform of the in-memory GTiffs whose blocks :func:`encode_blocks` keeps
+_PLACEHOLDER = None
+
+
 def encode_blocks(data: np.ndarray, layout: CogLayout) -> list:
     """The compressed COG blocks (bytes, row-major) of a tile's values (bands, rows, cols)
     on the layout's block grid (padded with NaN), compressed by GDAL in memory."""
     import io
-    import rasterio
+
     from rasterio.io import MemoryFile
+    from rasterio.transform import Affine
+    global _PLACEHOLDER
+    if _PLACEHOLDER is None:
+        _PLACEHOLDER = Affine(1.0, 0.0, 1.0, 0.0, -1.0, 1.0)
     b = layout.block
     rows, cols = data.shape[1], data.shape[2]
     pr, pc = -(-rows // b) * b, -(-cols // b) * b
@@ -445,12 +467,12 @@ def encode_blocks(data: np.ndarray, layout: CogLayout) -> list:
         pad = np.full((data.shape[0], pr, pc), np.nan, np.float32)
         pad[:, :rows, :cols] = data
         data = pad
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
-        with MemoryFile() as mf:
-            with mf.open(**layout.profile(pc, pr, data.shape[0])) as ds:
-                ds.write(data)
-            buf = mf.read()
+    # a placeholder transform (only the blocks are kept) instead of catch_warnings, which
+    # swaps the process's warning filters and is not safe in the encoder threads
+    with MemoryFile() as mf:
+        with mf.open(transform=_PLACEHOLDER, **layout.profile(pc, pr, data.shape[0])) as ds:
+            ds.write(data)
+        buf = mf.read()
     off, cnt = tiff.tile_index(tiff.read_ifds(io.BytesIO(buf))[0])
     return [buf[int(o):int(o) + int(c)] for o, c in zip(off, cnt)]
 

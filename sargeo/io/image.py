@@ -3,6 +3,8 @@ scene, and the two-band I/Q layout of a SICD NITF read as one complex band."""
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from ..errors import InputError
@@ -11,6 +13,9 @@ from ..errors import InputError
 def is_complex_dtype(name: str) -> bool:
     """True for GDAL complex types as rasterio names them (complex64, complex_int16, ...)."""
     return str(name).startswith("complex")
+
+
+_OPEN_LOCK = threading.Lock()
 
 
 def open_source(raster_path, scene):
@@ -24,7 +29,8 @@ def open_source(raster_path, scene):
         return open_image(raster_path, scene.raster_dataset, scene)
     import rasterio
     try:
-        with warnings.catch_warnings():
+        # one thread at a time: catch_warnings swaps the process's filters
+        with _OPEN_LOCK, warnings.catch_warnings():
             # radar-geometry images have no map georeferencing, by design
             warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
             src = rasterio.open(raster_path)

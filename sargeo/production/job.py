@@ -9,6 +9,7 @@ import hashlib
 import json
 import logging
 import os
+import threading
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -112,36 +113,49 @@ def _safe(name: str) -> str:
 
 # per worker process: the DEM of the job it works on (read once, not once per task)
 _DEM: dict = {}
+_DEM_LOCK = threading.Lock()
 
 
 def _dem(job: OrthoJob):
     key = (job.dem.spec, id(job.dem.dem))
-    if key not in _DEM:
-        _DEM.clear()
-        _DEM[key] = job.dem.load()
-    return _DEM[key]
+    with _DEM_LOCK:
+        if key not in _DEM:
+            _DEM.clear()
+            _DEM[key] = job.dem.load()
+        return _DEM[key]
 
 
-# per worker process: the images its last tasks read, kept open (a scene's tiles mostly come
-# one after the other)
-_SOURCES: dict = {}
+# per worker thread: the images its last tasks read, kept open (a scene's tiles mostly come
+# one after the other; an open dataset is not shared between threads)
+_LOCAL = threading.local()
 
 
 def _source(path, scene):
-    """The open image of ``scene`` (the same file, unchanged since it was opened)."""
+    """The open image of ``scene`` (the same file, unchanged since it was opened), this
+    thread's own."""
     try:
         st = os.stat(path)
         stamp = (st.st_ino, st.st_size, st.st_mtime_ns)
     except OSError:
         stamp = None
+    sources = getattr(_LOCAL, "sources", None)
+    if sources is None:
+        sources = _LOCAL.sources = {}
     key = (str(path), scene.id, getattr(scene, "raster_dataset", None), stamp)
-    src = _SOURCES.pop(key, None)
+    src = sources.pop(key, None)
     if src is None:
         src = open_source(path, scene)
-    _SOURCES[key] = src           # the most recent last
-    while len(_SOURCES) > 4:
-        _SOURCES.pop(next(iter(_SOURCES))).close()
+    sources[key] = src           # the most recent last
+    while len(sources) > 4:
+        sources.pop(next(iter(sources))).close()
     return src
+
+
+def close_sources():
+    """Close this thread's open images (a thread that is done with its tiles)."""
+    sources = getattr(_LOCAL, "sources", None) or {}
+    while sources:
+        sources.popitem()[1].close()
 
 
 def tile_values(job: OrthoJob, scene_index: int, tile: Tile):

@@ -65,28 +65,65 @@ def single_scene_ortho(model, raster_path, dem, grid: OutputGrid, out_path,
             from ..io.cog_direct import CogBuilder
             builder = CogBuilder(cog, overview_kinds(options, layout.image_bands,
                                                      layout.count), tmp)
-        for k, t in job.tasks():
+        try:
             if builder is not None:
-                t0 = time.perf_counter()
-                res, _ = tile_values(job, k, t)
-                builder.add(res.data, t.row0, t.col0)
-                r = tile_record(k, t, res, t0)
+                records = _threaded_tiles(job, builder)
             else:
-                r = compute_tile(job, k, t)
-            done += 1
-            data_px += r["data_pixels"]
-            foot_px += r["footprint_pixels"]
-            max_err = max(max_err, r["max_error_px"])
-            if progress is not None:
-                progress(done, n)
-        if builder is not None:
-            builder.finish(out_path, grid.crs.to_wkt(), grid.transform, layout.descriptions,
-                           tags)
-        else:
-            assemble_scene(job, 0, out_path, tags)
+                records = (compute_tile(job, k, t) for k, t in job.tasks())
+            for r in records:
+                done += 1
+                data_px += r["data_pixels"]
+                foot_px += r["footprint_pixels"]
+                max_err = max(max_err, r["max_error_px"])
+                if progress is not None:
+                    progress(done, n)
+            if builder is not None:
+                builder.finish(out_path, grid.crs.to_wkt(), grid.transform,
+                               layout.descriptions, tags)
+            else:
+                assemble_scene(job, 0, out_path, tags)
+        finally:
+            if builder is not None:
+                builder.close()
     if not options.exact:
         log.info("interpolated geometry: largest checked interpolation error %.4f px", max_err)
     return OrthoSummary(grid, data_px, foot_px, max_err)
+
+
+def _threaded_tiles(job: OrthoJob, builder):
+    """The records of the job's tiles, computed by one thread per core (each tile's kernels
+    serial: the tiles are the parallel work; the GIL is free in the kernels, OpenCV, GDAL
+    and PROJ) and given to ``builder`` in the job's order, the order the COG needs."""
+    import os
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ..kernels import serial_kernels
+    workers = max(1, min(4, os.cpu_count() or 1))
+
+    def one(k, t):
+        with serial_kernels():
+            t0 = time.perf_counter()
+            res, _ = tile_values(job, k, t)
+        return k, t, res, t0
+
+    pool = ThreadPoolExecutor(workers, thread_name_prefix="sargeo-tile")
+    try:
+        ahead = deque()
+        tasks = iter(job.tasks())
+        for k, t in tasks:
+            ahead.append(pool.submit(one, k, t))
+            if len(ahead) >= 2 * workers:
+                break
+        while ahead:
+            k, t, res, t0 = ahead.popleft().result()
+            nxt = next(tasks, None)
+            if nxt is not None:
+                ahead.append(pool.submit(one, *nxt))
+            builder.add(res.data, t.row0, t.col0)
+            yield tile_record(k, t, res, t0)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def plan_single(model, raster_path, dem, dem_source, grid, options, work_dir) -> OrthoJob:
