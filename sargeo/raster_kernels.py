@@ -388,3 +388,21 @@ def overview_rows_2x2(src, src_row0, kinds, j0, out):
                     out[b, jj, i] = 10.0 * math.log10(m) if kind == OVR_DB else m
                 else:
                     out[b, jj, i] = math.nan
+
+
+@nb.njit(cache=True, nogil=True)
+def float_predictor(words, spp, out):
+    """The TIFF floating-point predictor (predictor 3, TIFF Technical Note 3) of a block:
+    ``words`` (rows, samples per row) the float32 values' bits as uint32; per row, ``out``
+    (rows, 4 x samples, uint8) gets the four byte planes, most significant first, each byte
+    then less the byte ``spp`` (samples per pixel) before it in the row (modulo 256)."""
+    rows, wc = words.shape
+    for r in range(rows):
+        for j in range(wc):
+            v = words[r, j]
+            out[r, j] = (v >> 24) & 255
+            out[r, wc + j] = (v >> 16) & 255
+            out[r, 2 * wc + j] = (v >> 8) & 255
+            out[r, 3 * wc + j] = v & 255
+        for i in range(4 * wc - 1, spp - 1, -1):
+            out[r, i] = (out[r, i] - out[r, i - spp]) & 255

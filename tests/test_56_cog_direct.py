@@ -154,3 +154,61 @@ def test_a_large_cog_is_bigtiff(tmp_path, monkeypatch):
     for x, y in zip([a] + _levels(small), [rasterio.open(big).read()] + _levels(big)):
         np.testing.assert_array_equal(x, y)
     assert len(tiff.read_ifds(big)) == len(layout.levels) + 1
+
+
+def _gdal_blocks(data, layout):
+    """The blocks GDAL itself writes for ``data`` with the layout's options (the reference
+    for sargeo's own deflate encoder)."""
+    import io
+    from rasterio.io import MemoryFile
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with MemoryFile() as mf:
+            with mf.open(**layout.profile(data.shape[2], data.shape[1], data.shape[0])) as ds:
+                ds.write(data)
+            buf = mf.read()
+    off, cnt = tiff.tile_index(tiff.read_ifds(io.BytesIO(buf))[0])
+    return [buf[int(o):int(o) + int(c)] for o, c in zip(off, cnt)]
+
+
+@pytest.mark.parametrize("bands, interleave", [(1, "pixel"), (3, "pixel"), (3, "band")])
+def test_own_deflate_blocks_hold_gdals_predicted_bytes(bands, interleave):
+    import zlib
+    layout = cog_direct.layout_for(1500, 1100, bands, "deflate", interleave)
+    b = layout.block
+    rng = np.random.default_rng(4)
+    data = rng.gamma(1, 1, (bands, 2 * b, 3 * b)).astype(np.float32)
+    data[:, :7, :] = np.nan
+    data[-1] = np.floor(data[-1] * 3)                 # a layer of few values
+    mine = cog_direct.encode_blocks(data, layout)
+    ref = _gdal_blocks(data, layout)
+    assert len(mine) == len(ref) == 6 * layout.planes
+    for m, r in zip(mine, ref):
+        assert zlib.decompress(m) == zlib.decompress(r)   # same predictor bytes, block order
+
+
+@pytest.mark.parametrize("interleave", ["pixel", "band"])
+def test_cog_built_from_tiles_in_memory_equals_the_one_from_tile_files(tmp_path, interleave):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = _image(1537, 2001)
+        layout = cog_direct.layout_for(2001, 1537, 2, "deflate", interleave)
+        size = 512
+        tiles = _tiles(tmp_path, a, layout, size)
+        kinds = [rk.OVR_MEAN, rk.OVR_NEAREST]
+        files = tmp_path / "files.tif"
+        cog_direct.assemble(files, layout, tiles, CRS, TRANSFORM, ["a", "b"], kinds)
+        work = tmp_path / "work"
+        work.mkdir()
+        cb = cog_direct.CogBuilder(layout, kinds, work)
+        for r0 in range(0, 1537, size):
+            for c0 in range(0, 2001, size):
+                cb.add(a[:, r0:r0 + size, c0:c0 + size], r0, c0)
+        memory = tmp_path / "memory.tif"
+        cb.finish(memory, CRS, TRANSFORM, ["a", "b"])
+        from rio_cogeo.cogeo import cog_validate
+        assert cog_validate(str(memory), quiet=True)[0]
+        with rasterio.open(memory) as m:
+            np.testing.assert_array_equal(m.read(), a)
+        for lm, lf in zip(_levels(memory), _levels(files)):
+            np.testing.assert_array_equal(lm, lf)

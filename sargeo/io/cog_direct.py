@@ -20,6 +20,7 @@ GDAL's to float rounding. Valid under ``rio cogeo validate``.
 
 from __future__ import annotations
 
+import os
 import struct
 import warnings
 from dataclasses import dataclass
@@ -45,6 +46,10 @@ NODATA_TAG = 42113
 CODING_TAGS = (tiff.BITS_PER_SAMPLE, tiff.COMPRESSION, tiff.PHOTOMETRIC,
                tiff.SAMPLES_PER_PIXEL, tiff.PLANAR_CONFIG, tiff.PREDICTOR, tiff.EXTRA_SAMPLES,
                tiff.SAMPLE_FORMAT)
+
+#: compressed blocks of :meth:`CogBuilder.add` held in memory up to this many bytes, the rest
+#: spilled to a file in the work folder (memory stays bounded; most outputs need no spill)
+MEMORY_BLOCKS = 512 << 20
 
 #: files from this size on are BigTIFF
 BIGTIFF_FROM = 2 ** 32 - 1024
@@ -189,41 +194,50 @@ class _Pyramid:
     writes its rows to a GTiff of the layout's blocks (GDAL compresses them)."""
 
     def __init__(self, layout: CogLayout, kinds, folder: Path, threads: str):
-        import rasterio
         from .. import raster_kernels as rk
         self.kinds = np.asarray(kinds, np.int64)
         self.levels = []
+        self.layout = layout
+        # every level's blocks, compressed as they are complete, in one spill file
+        self.spill_path = Path(folder) / "levels.bin"
+        self.spill = open(self.spill_path, "wb")
         src_w, src_h = layout.width, layout.height
         for k, (w, h) in enumerate(layout.levels, start=1):
-            path = folder / f"level{k}.tif"
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
-                ds = rasterio.open(path, "w", num_threads=threads,
-                                   **layout.profile(w, h))
             y = rk.overview_axis(src_h, h)
             # the source rows each destination row needs (weights and nearest pick)
             need = np.maximum(y[0] + np.count_nonzero(y[1], axis=1), y[2] + 1)
             self.levels.append(dict(
-                path=path, ds=ds, w=w, h=h, src_h=src_h,
+                w=w, h=h, src_h=src_h, blocks=[[] for _ in range(layout.planes)],
                 x=rk.overview_axis(src_w, w), y=y, need=np.maximum.accumulate(need),
                 halves=(src_w == 2 * w and src_h == 2 * h),
                 buf=None, buf_row0=0, fed=0, next_row=0, out=[], out_row0=0))
             src_w, src_h = w, h
         self.block = layout.block
 
-    def feed(self, strip: np.ndarray, last: bool = False, level: int = 0):
+    def kept(self) -> np.ndarray:
+        """The full-resolution rows kept for the rows still to come (bands, k, width): what
+        the next strip may begin with (``feed(..., head=k)``) instead of being joined to."""
+        L = self.levels[0] if self.levels else None
+        if L is None or L["buf"] is None:
+            return np.zeros((len(self.kinds), 0, self.layout.width), np.float32)
+        return L["buf"]
+
+    def feed(self, strip: np.ndarray, last: bool = False, level: int = 0, head: int = 0):
         """Source rows ``strip`` (bands, n, width) of level ``level`` (0: full resolution),
-        following the rows fed before."""
+        following the rows fed before; its first ``head`` rows are the rows :meth:`kept`
+        (level 0)."""
         if level >= len(self.levels):
             return
         from .. import raster_kernels as rk
         L = self.levels[level]
-        if L["buf"] is None or L["buf"].shape[1] == 0:
+        if head:
+            L["buf"] = strip              # buf_row0 stays: the strip begins with the kept rows
+        elif L["buf"] is None or L["buf"].shape[1] == 0:
             L["buf"] = strip
             L["buf_row0"] = L["fed"]
         else:
             L["buf"] = np.concatenate([L["buf"], strip], axis=1)
-        L["fed"] += strip.shape[1]
+        L["fed"] += strip.shape[1] - head
         have = L["buf_row0"] + L["buf"].shape[1]
         ylo, wy, ynear = L["y"]
         j0 = L["next_row"]
@@ -252,26 +266,35 @@ class _Pyramid:
             L["buf"] = L["buf"][:, :0]
 
     def _emit(self, level: int, rows: np.ndarray, last: bool):
-        """Collect a level's rows; write them in whole block rows."""
-        from rasterio.windows import Window
+        """Collect a level's rows; compress them in whole block rows."""
         L = self.levels[level]
         L["out"].append(rows)
         n = sum(r.shape[1] for r in L["out"])
-        if n >= self.block or last:
-            a = np.concatenate(L["out"], axis=1)
+        if n >= self.block or (last and n):
+            a = np.concatenate(L["out"], axis=1) if len(L["out"]) > 1 else L["out"][0]
             k = n if last else (n // self.block) * self.block
-            L["ds"].write(a[:, :k], window=Window(0, L["out_row0"], L["w"], k))
+            blocks = encode_blocks(a[:, :k], self.layout)
+            per = len(blocks) // self.layout.planes
+            for q in range(self.layout.planes):
+                for blk in blocks[q * per:(q + 1) * per]:
+                    L["blocks"][q].append((self.spill.tell(), len(blk)))
+                    self.spill.write(blk)
             L["out_row0"] += k
             L["out"] = [a[:, k:]] if k < n else []
 
     def close(self):
-        """(path, IFD) of every level's GTiff, finished."""
+        """(spill file, block offsets, block byte counts) of every level, its blocks in the
+        order of its IFD (plane after plane, each row-major)."""
         out = []
-        for L in self.levels:
+        for k, L in enumerate(self.levels):
             if L["out"]:
-                self._emit(self.levels.index(L), np.concatenate(L["out"], axis=1), True)
-            L["ds"].close()
-            out.append(L["path"])
+                rest = np.concatenate(L["out"], axis=1)
+                L["out"] = []
+                self._emit(k, rest, True)
+            refs = [r for plane in L["blocks"] for r in plane]
+            out.append((str(self.spill_path), np.array([r[0] for r in refs], np.int64),
+                        np.array([r[1] for r in refs], np.int64)))
+        self.spill.close()
         return out
 
 
@@ -334,10 +357,11 @@ class CogBuilder:
         # per plane (:attr:`CogLayout.planes`), the source of every full-resolution block
         self.src = [[[None] * nbx for _ in range(nby)] for _ in range(layout.planes)]
         self.fed = 0                  # rows given to the overviews
-        self.strip = None             # the current row of tiles: (row0, values)
+        self.strip = None             # the current row of tiles: (row0, values, kept rows)
         self.spill = None
         self.pool = None
         self.pending = []
+        self.in_memory = 0            # bytes of compressed blocks held in memory
 
     # -- tiles
     def add_file(self, path, r0: int, c0: int, rows: int, cols: int):
@@ -371,8 +395,13 @@ class CogBuilder:
         refs = []
         with self.lock:
             for blk in blocks:
-                refs.append((str(self.folder / "blocks.bin"), self.spill.tell(), len(blk)))
-                self.spill.write(blk)
+                if self.in_memory + len(blk) <= MEMORY_BLOCKS:
+                    self.in_memory += len(blk)
+                    refs.append(blk)       # kept: written once, into the COG
+                else:
+                    refs.append((str(self.folder / "blocks.bin"), self.spill.tell(),
+                                 len(blk)))
+                    self.spill.write(blk)
             self._place(r0, c0, data.shape[2], refs)
 
     def _place(self, r0, c0, cols, refs):
@@ -392,15 +421,21 @@ class CogBuilder:
             self._flush_strip()
         if self.strip is None:
             self._feed_nan_until(r0)
-            self.strip = (r0, np.full((self.layout.bands, rows, self.layout.width), np.nan,
-                                      np.float32))
-        self.strip[1][:, :, c0:c0 + values.shape[2]] = values
+            # the strip begins with the rows the overviews keep (no copy of it to join them)
+            kept = self.pyr.kept()
+            k = kept.shape[1]
+            a = np.empty((self.layout.bands, k + rows, self.layout.width), np.float32)
+            a[:, :k] = kept
+            a[:, k:] = np.nan
+            self.strip = (r0, a, k)
+        _, a, k = self.strip
+        a[:, k:, c0:c0 + values.shape[2]] = values
 
     def _flush_strip(self):
-        r0, a = self.strip
+        r0, a, k = self.strip
         self.strip = None
-        self.fed = r0 + a.shape[1]
-        self.pyr.feed(a, last=self.fed == self.layout.height)
+        self.fed = r0 + a.shape[1] - k
+        self.pyr.feed(a, last=self.fed == self.layout.height, head=k)
 
     def _feed_nan_until(self, row):
         """NaN rows for the overviews up to ``row`` (rows no tile covers), in blocks."""
@@ -431,7 +466,7 @@ class CogBuilder:
             if self.strip is not None:
                 self._flush_strip()
             self._feed_nan_until(self.layout.height)
-            levels = [(p,) + _blocks_of(p)[1:] for p in self.pyr.close()]
+            levels = self.pyr.close()
         lay = self.layout
         geo = _template_tags(self.folder, crs_wkt, transform, tags, descriptions, lay.bands)
         # a block of nodata, for the blocks no tile covers
@@ -467,6 +502,8 @@ def encode_blocks(data: np.ndarray, layout: CogLayout) -> list:
         pad = np.full((data.shape[0], pr, pc), np.nan, np.float32)
         pad[:, :rows, :cols] = data
         data = pad
+    if layout.compress == "deflate":
+        return _deflate_blocks(data, layout)
     # a placeholder transform (only the blocks are kept) instead of catch_warnings, which
     # swaps the process's warning filters and is not safe in the encoder threads
     with MemoryFile() as mf:
@@ -475,6 +512,32 @@ def encode_blocks(data: np.ndarray, layout: CogLayout) -> list:
         buf = mf.read()
     off, cnt = tiff.tile_index(tiff.read_ifds(io.BytesIO(buf))[0])
     return [buf[int(o):int(o) + int(c)] for o, c in zip(off, cnt)]
+
+
+def _deflate_blocks(data: np.ndarray, layout: CogLayout) -> list:
+    """:func:`encode_blocks` for deflate, without GDAL: the TIFF floating-point predictor
+    (predictor 3, TIFF Technical Note 3: each row's bytes as byte planes, most significant
+    first, then differenced along the row at the stride of the samples per pixel), then a
+    zlib stream (TIFF compression 8) from ISA-L at level 1, about four times faster than
+    libdeflate's fastest level in GDAL with the same ratio. ``data`` (bands, rows, cols)
+    is whole blocks."""
+    from isal import isal_zlib
+
+    from .. import raster_kernels as rk
+    b = layout.block
+    planes = layout.planes
+    spp = data.shape[0] // planes             # samples per pixel in each block
+    buf = np.empty((b, 4 * b * spp), np.uint8)
+    out = []
+    for q in range(planes):
+        # (rows, cols, samples): samples of a pixel side by side, as PlanarConfig 1 stores
+        pix = np.moveaxis(data[q * spp:(q + 1) * spp], 0, -1).astype("<f4", copy=False)
+        for r0 in range(0, data.shape[1], b):
+            for c0 in range(0, data.shape[2], b):
+                blk = np.ascontiguousarray(pix[r0:r0 + b, c0:c0 + b]).reshape(b, b * spp)
+                rk.float_predictor(blk.view(np.uint32), spp, buf)
+                out.append(isal_zlib.compress(buf, 1))
+    return out
 
 
 def assemble(out_path, layout: CogLayout, tiles, crs_wkt: str, transform, descriptions,
@@ -499,7 +562,8 @@ def _write(out_path, layout: CogLayout, geo: dict, coding: dict, src, nan_block:
     """The COG file: header, ghost header, IFDs, then the blocks (smallest overview first,
     full resolution last), each with its size before it and its last 4 bytes after it."""
     src = [row for plane in src for row in plane]       # plane after plane, row-major
-    sizes0 = [[(s[2] if s is not None else len(nan_block)) for s in row] for row in src]
+    sizes0 = [[(len(nan_block) if s is None else len(s) if isinstance(s, bytes) else s[2])
+               for s in row] for row in src]
     level_sizes = [cnt for _, _, cnt in levels]
     data_bytes = sum(sum(r) for r in sizes0) + sum(int(c.sum()) for c in level_sizes)
     n_blocks = sum(len(r) for r in sizes0) + sum(c.size for c in level_sizes)
@@ -553,36 +617,71 @@ def _write(out_path, layout: CogLayout, geo: dict, coding: dict, src, nan_block:
             for blob in blobs:
                 f.write(blob)
 
-            def put(data: bytes):
-                f.write(struct.pack("<I", len(data)))
-                f.write(data)
-                f.write(data[-4:])
+            f.flush()
+            out = _BlockCopier(f.fileno())
             for lv in range(len(levels), 0, -1):
                 path, offs, cnts = levels[lv - 1]
-                with open(path, "rb") as g:
-                    for off, cnt in zip(offs, cnts):
-                        g.seek(int(off))
-                        put(g.read(int(cnt)))
-            handles = {}
+                for off, cnt in zip(offs, cnts):
+                    out.copy(path, int(off), int(cnt))
             try:
                 for row in src:
                     for s in row:
                         if s is None:
-                            put(nan_block)
-                            continue
-                        h = handles.get(s[0])
-                        if h is None:
-                            if len(handles) > 64:
-                                for v in handles.values():
-                                    v.close()
-                                handles.clear()
-                            h = handles[s[0]] = open(s[0], "rb")
-                        h.seek(s[1])
-                        put(h.read(s[2]))
+                            out.put(nan_block)
+                        elif isinstance(s, bytes):
+                            out.put(s)
+                        else:
+                            out.copy(*s)
             finally:
-                for v in handles.values():
-                    v.close()
-            assert f.tell() == pos
+                out.close()
+            assert os.lseek(f.fileno(), 0, os.SEEK_CUR) == pos
+
+
+class _BlockCopier:
+    """Blocks appended to the open file descriptor ``fd``, each with GDAL's block leader (its
+    size, 4 bytes) and trailer (its last 4 bytes again); the blocks of other files are
+    copied by the kernel (``os.copy_file_range``, where there is one), not through Python."""
+
+    def __init__(self, fd: int):
+        self.fd = fd
+        self.handles = {}
+        self.kernel_copy = hasattr(os, "copy_file_range")
+
+    def put(self, data: bytes):
+        _write_all(self.fd, struct.pack("<I", len(data)) + data + data[-4:])
+
+    def copy(self, path, offset: int, count: int):
+        src = self.handles.get(path)
+        if src is None:
+            if len(self.handles) > 64:
+                self.close()
+            src = self.handles[path] = os.open(path, os.O_RDONLY)
+        if not self.kernel_copy:
+            self.put(os.pread(src, count, offset))
+            return
+        _write_all(self.fd, struct.pack("<I", count))
+        done = 0
+        while done < count:
+            try:
+                n = os.copy_file_range(src, self.fd, count - done, offset + done)
+            except OSError:               # a file system without it: through Python
+                n = 0
+            if n <= 0:
+                _write_all(self.fd, os.pread(src, count - done, offset + done))
+                break
+            done += n
+        _write_all(self.fd, os.pread(src, 4, offset + count - 4))
+
+    def close(self):
+        for h in self.handles.values():
+            os.close(h)
+        self.handles.clear()
+
+
+def _write_all(fd: int, data: bytes):
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
 
 
 def _ifds(layout: CogLayout, geo: dict, coding: dict, big: bool) -> list:
