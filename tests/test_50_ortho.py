@@ -434,7 +434,7 @@ def test_interpolated_geometry_matches_exact_across_records_and_bursts(tmp_path,
 def test_near_range_tiles_stay_interpolated_with_a_finer_node_grid(tmp_path):
     """A wide airborne swath (near range 3 km, 20,200 columns): the default node step is set
     for the mid range, and at the near range its interpolation errs by just over 0.01 px;
-    the tile is interpolated again with the node spacing halved (not computed exactly, 30x
+    the tile is interpolated again with a finer node spacing (not computed exactly, 30x
     slower), and every one of its pixels then equals the exact solution within 0.01 px."""
     from sargeo.geocode import tile as geotile
     sc = synthetic.airborne_scene(lines=16329, columns=20200, doppler_hz=(-322.0,),

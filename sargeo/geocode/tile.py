@@ -73,9 +73,11 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
     at ``checks`` random pixels (and the tile's corners); above ``tolerance_px`` the tile is
     computed exactly (:func:`geocode_tile`) and the returned error is 0. A check that fails
     by a finite error (the node step was chosen for the scene's mid range: the near range
-    of a wide scene bends more) is first tried again with the node spacing halved, up to
-    twice (the error falls with the square of the spacing), before the exact solution,
-    which costs about 30 interpolated tiles."""
+    of a wide scene bends more) is first tried again, up to twice, with the node spacing
+    the error calls for (it falls with the square of the spacing: the spacing that brings
+    the checked error to 80 % of the tolerance, at least one pixel less, at most half for
+    an error beyond 3 times the tolerance), before the exact solution, which costs about 30
+    interpolated tiles."""
     if step is None:
         step = node_step(model, grid)    # height above the ellipsoid: conservative
     rng = rng or np.random.default_rng(abs(tile.row0 * 7919 + tile.col0))
@@ -87,7 +89,8 @@ def geocode_tile_fast(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem
             return line, col, err
         if not math.isfinite(err) or step <= 2:
             break
-        step = max(2, step // 2)
+        scale = math.sqrt(0.8 * tolerance_px / err)
+        step = max(2, min(step - 1, int(step * (scale if err <= 3 * tolerance_px else 0.5))))
     line, col, _ = geocode_tile(model, grid, tile, dem)
     return line, col, 0.0
 

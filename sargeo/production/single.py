@@ -105,7 +105,7 @@ def _threaded_tiles(job: OrthoJob, builder):
         with serial_kernels():
             t0 = time.perf_counter()
             res, _ = tile_values(job, k, t)
-        return k, t, res, t0
+        return t, res, tile_record(k, t, res, t0)
 
     pool = ThreadPoolExecutor(workers, thread_name_prefix="sargeo-tile")
     try:
@@ -116,12 +116,12 @@ def _threaded_tiles(job: OrthoJob, builder):
             if len(ahead) >= 2 * workers:
                 break
         while ahead:
-            k, t, res, t0 = ahead.popleft().result()
+            t, res, record = ahead.popleft().result()
             nxt = next(tasks, None)
             if nxt is not None:
                 ahead.append(pool.submit(one, *nxt))
             builder.add(res.data, t.row0, t.col0)
-            yield tile_record(k, t, res, t0)
+            yield record
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
