@@ -212,3 +212,26 @@ def test_cog_built_from_tiles_in_memory_equals_the_one_from_tile_files(tmp_path,
             np.testing.assert_array_equal(m.read(), a)
         for lm, lf in zip(_levels(memory), _levels(files)):
             np.testing.assert_array_equal(lm, lf)
+
+
+@pytest.mark.parametrize("bands, interleave", [(1, "pixel"), (2, "pixel"), (2, "band")])
+def test_tile_files_of_sargeos_own_deflate_read_back_in_gdal(tmp_path, bands, interleave):
+    """The block production's tile files, written by sargeo (its deflate blocks in a TIFF
+    of its own), as GDAL reads them: the values bit for bit, NaN padding to whole blocks,
+    and the tags as rasterio's tags() gives them, XML-special and non-ASCII characters
+    included."""
+    from sargeo.io.cog import tile_tags
+    layout = cog_direct.layout_for(3000, 2000, bands, "deflate", interleave)
+    a = _image(700, 900)[:bands]
+    tags = {"SARGEO_DATA_PIXELS": 123, "NOTE": "a<b> & \"c\" ü€", "K&<>": "v"}
+    p = tmp_path / "tile.tif"
+    cog_direct.write_tile_blocks(p, a, layout, tags=tags)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with rasterio.open(p) as ds:
+            got = ds.read()
+            assert ds.profile["compress"] == "deflate"
+    np.testing.assert_array_equal(got[:, :700, :900], a)
+    assert np.isnan(got[:, 700:]).all() and np.isnan(got[:, :, 900:]).all()
+    assert tile_tags(p) == {k: str(v) for k, v in tags.items()}
+    assert len(cog_direct.tile_blocks(p)) == 4 * layout.planes

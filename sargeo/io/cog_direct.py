@@ -20,6 +20,7 @@ GDAL's to float rounding. Valid under ``rio cogeo validate``.
 
 from __future__ import annotations
 
+import functools
 import os
 import struct
 import warnings
@@ -39,6 +40,8 @@ GTIFF_COMPRESS = {"deflate": {"compress": "deflate", "zlevel": 1},
                   "lzw": {"compress": "lzw"},
                   "none": {}}
 
+#: GDAL's metadata (its tags() as XML)
+GDAL_METADATA_TAG = 42112
 #: tags of the full-resolution IFD that come from GDAL's one-pixel template
 GEO_TAGS = (33550, 33922, 34264, 34735, 34736, 34737, 42112)
 NODATA_TAG = 42113
@@ -174,12 +177,69 @@ def write_tile_blocks(path, data: np.ndarray, layout: CogLayout, raw: Optional[n
         pad = np.full((data.shape[0], pr, pc), np.nan, np.float32)
         pad[:, :rows, :cols] = data
         data = pad
+    if layout.compress == "deflate":      # sargeo's own encoder, in a TIFF of its own
+        with atomic_path(path, suffix=".tif") as tmp:
+            _write_block_tiff(tmp, _deflate_blocks(data, layout),
+                              _coding_tags(data.shape[0], layout.interleave, layout.compress,
+                                           b), pc, pr, b, tags)
+        return
     with atomic_path(path, suffix=".tif") as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
         with rasterio.open(tmp, "w", **layout.profile(pc, pr, data.shape[0])) as ds:
             ds.write(data)
             if tags:
                 ds.update_tags(**tags)
+
+
+@functools.lru_cache(maxsize=32)
+def _coding_tags(bands: int, interleave: str, compress: str, block: int) -> dict:
+    """GDAL's block-encoding tags (:data:`CODING_TAGS`) of a GTiff with these options, from
+    one block that GDAL writes in memory."""
+    import io
+
+    from rasterio.io import MemoryFile
+    lay = CogLayout(block, block, bands, compress, block, interleave)
+    with MemoryFile() as mf:
+        with mf.open(transform=_placeholder(), **lay.profile(block, block, bands)) as ds:
+            ds.write(np.zeros((bands, block, block), np.float32))
+        buf = mf.read()
+    ifd = tiff.read_ifds(io.BytesIO(buf))[0]
+    return {k: v for k, v in ifd.items() if k in CODING_TAGS}
+
+
+def _write_block_tiff(path, blocks, coding: dict, width: int, height: int, block: int,
+                      tags: Optional[dict]):
+    """A tiled TIFF (classic, little-endian) of compressed ``blocks`` (in the order of
+    :func:`encode_blocks`) with the encoding tags ``coding``, and ``tags`` as GDAL's
+    metadata (GDAL_METADATA, read back by rasterio's ``tags()``)."""
+    from xml.sax.saxutils import escape, quoteattr
+    ifd = dict(coding)
+    dim = tiff.SHORT if max(width, height) < 65536 else tiff.LONG
+    ifd[tiff.IMAGE_WIDTH] = tiff.tag(dim, [width])
+    ifd[tiff.IMAGE_LENGTH] = tiff.tag(dim, [height])
+    ifd[tiff.TILE_WIDTH] = tiff.tag(tiff.SHORT, [block])
+    ifd[tiff.TILE_LENGTH] = tiff.tag(tiff.SHORT, [block])
+    ifd[tiff.TILE_BYTE_COUNTS] = tiff.tag(tiff.LONG, [len(k) for k in blocks])
+    ifd[tiff.TILE_OFFSETS] = tiff.tag(tiff.LONG, [0] * len(blocks))
+    if tags:
+        # as GDAL writes it: each value XML-escaped, then escaped again by the serialiser;
+        # UTF-8
+        items = "".join(f"  <Item name={quoteattr(str(k))}>{escape(escape(str(v)))}</Item>\n"
+                        for k, v in tags.items())
+        xml = f"<GDALMetadata>\n{items}</GDALMetadata>\n".encode("utf-8") + b"\0"
+        ifd[GDAL_METADATA_TAG] = tiff.Tag(tiff.ASCII, len(xml), xml)
+    at = 8 + tiff.ifd_size(ifd, False)
+    at += at % 2
+    offsets = []
+    for k in blocks:
+        offsets.append(at)
+        at += len(k)
+    ifd[tiff.TILE_OFFSETS] = tiff.tag(tiff.LONG, offsets)
+    head = b"II" + struct.pack("<HI", 42, 8) + tiff.encode_ifd(ifd, 8, False)
+    with open(path, "wb") as f:
+        f.write(head + b"\0" * (offsets[0] - len(head) if offsets else 0))
+        for k in blocks:
+            f.write(k)
 
 
 def read_raw(path, bands=None) -> np.ndarray:
@@ -481,8 +541,11 @@ class CogBuilder:
         _write(Path(out_path), lay, geo, coding, self.src, nan_block, levels)
 
 
-#: the transform of the in-memory GTiffs whose blocks :func:`encode_blocks` keeps
-_PLACEHOLDER = None
+def _placeholder():
+    """The transform of the in-memory GTiffs whose blocks are kept (any will do but the
+    identity, which rasterio warns about)."""
+    from rasterio.transform import Affine
+    return Affine(1.0, 0.0, 1.0, 0.0, -1.0, 1.0)
 
 
 def encode_blocks(data: np.ndarray, layout: CogLayout) -> list:
@@ -491,10 +554,6 @@ def encode_blocks(data: np.ndarray, layout: CogLayout) -> list:
     import io
 
     from rasterio.io import MemoryFile
-    from rasterio.transform import Affine
-    global _PLACEHOLDER
-    if _PLACEHOLDER is None:
-        _PLACEHOLDER = Affine(1.0, 0.0, 1.0, 0.0, -1.0, 1.0)
     b = layout.block
     rows, cols = data.shape[1], data.shape[2]
     pr, pc = -(-rows // b) * b, -(-cols // b) * b
@@ -507,7 +566,7 @@ def encode_blocks(data: np.ndarray, layout: CogLayout) -> list:
     # a placeholder transform (only the blocks are kept) instead of catch_warnings, which
     # swaps the process's warning filters and is not safe in the encoder threads
     with MemoryFile() as mf:
-        with mf.open(transform=_PLACEHOLDER, **layout.profile(pc, pr, data.shape[0])) as ds:
+        with mf.open(transform=_placeholder(), **layout.profile(pc, pr, data.shape[0])) as ds:
             ds.write(data)
         buf = mf.read()
     off, cnt = tiff.tile_index(tiff.read_ifds(io.BytesIO(buf))[0])
