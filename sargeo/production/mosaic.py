@@ -285,7 +285,8 @@ def mosaic_tile(job, tile: Tile, feather_px: float, gains, want_source: bool, ou
     win = win_all[ys, xs]
     # scenes with a tile here and a winning pixel in the grown region: a scene that wins
     # nowhere there has zero weight everywhere in the tile
-    winning = set(np.unique(win_all).tolist())
+    counts = np.bincount(win_all.ravel() + 1, minlength=len(job.windows) + 1)
+    winning = set((np.flatnonzero(counts) - 1).tolist())    # -1: no scene
     idx = [s for s in scenes_at(job, tile, 0) if s in winning]
     direct = feather_px <= 0 or len(idx) <= 1
     vals, valid = [], []
@@ -301,8 +302,7 @@ def mosaic_tile(job, tile: Tile, feather_px: float, gains, want_source: bool, ou
     out = np.full((nb, tile.rows, tile.cols), np.nan, np.float32)
     if direct:
         for s, v in zip(idx, vals):
-            sel = win == s
-            out[:, sel] = v[:, sel]
+            np.copyto(out, v, where=(win == s)[None])
     else:
         # blend()'s arithmetic (float32 weights, float64 sums), compiled; the distance
         # transforms only for scenes whose region has a border around the tile
