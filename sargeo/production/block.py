@@ -131,13 +131,31 @@ def _kept_data_pixels(manifest, job, ids, k, t) -> int:
     return int(tile_tags(job.tile_path(k, t)).get("SARGEO_DATA_PIXELS", 0))
 
 
-def _outputs_there(manifest, out_paths, write_scenes, mosaic_path) -> bool:
-    """Whether every output a completed run recorded is still on disk."""
+def _outputs_there(manifest, out_paths, write_scenes, mosaic_path, mosaic_options) -> bool:
+    """Whether every output a completed run recorded is still on disk (the mosaic made with
+    the same mosaic options)."""
     want = list(out_paths.values()) if write_scenes else []
     if any(not Path(p).is_file() for p in want):
         return False
-    if mosaic_path is not None and not (manifest.outputs.get("_mosaic") and
-                                        Path(mosaic_path).is_file()):
+    if mosaic_path is not None and not _mosaic_there(manifest, mosaic_path, mosaic_options):
+        return False
+    return True
+
+
+def _mosaic_options(feather_px, balance, mosaic_layers) -> str:
+    """What the mosaic depends on beyond the tiles (recorded, so that a resumed run with
+    other mosaic options makes the mosaic again instead of keeping the old one)."""
+    return json.dumps({"feather_px": float(feather_px), "balance": bool(balance),
+                       "layers": sorted(mosaic_layers)}, sort_keys=True)
+
+
+def _mosaic_there(manifest, mosaic_path, mosaic_options) -> bool:
+    if not (manifest.outputs.get("_mosaic") and Path(mosaic_path).is_file()):
+        return False
+    if manifest.outputs.get("_mosaic_options") != mosaic_options:
+        log.info("the mosaic options differ from those of the earlier run (%s, now %s): the "
+                 "mosaic is made again", manifest.outputs.get("_mosaic_options", "unknown"),
+                 mosaic_options)
         return False
     return True
 
@@ -182,8 +200,9 @@ def produce_block(job: OrthoJob, out_dir, executor=None, mosaic_path=None,
     seconds = {}
     ids = [m.scene.id for m in job.models]
     out_paths = {ids[k]: str(out_dir / f"{_safe_id(ids[k])}.tif") for k in range(len(ids))}
+    mosaic_options = _mosaic_options(feather_px, balance, mosaic_layers)
     if resume and manifest.complete and _outputs_there(manifest, out_paths, write_scenes,
-                                                      mosaic_path):
+                                                      mosaic_path, mosaic_options):
         # the job ran to its end before: its outputs are there, its tiles (removed) are not
         # needed again
         n = len(job.tasks())
@@ -243,7 +262,7 @@ def produce_block(job: OrthoJob, out_dir, executor=None, mosaic_path=None,
                  if not (resume and remaining[k] == 0 and manifest.outputs.get(ids[k])
                          and Path(out_paths[ids[k]]).exists())]
     want_mosaic = mosaic_path is not None and not (
-        resume and not todo and manifest.outputs.get("_mosaic") and Path(mosaic_path).exists())
+        resume and not todo and _mosaic_there(manifest, mosaic_path, mosaic_options))
     if want_mosaic:
         from . import mosaic as mz
         mtiles = list(job.grid.tiles(job.options.tile_size))
@@ -272,6 +291,7 @@ def produce_block(job: OrthoJob, out_dir, executor=None, mosaic_path=None,
                        mosaic_tags, report, resume)
         seconds.update(secs)
         manifest.outputs["_mosaic"] = str(mosaic_path)
+        manifest.outputs["_mosaic_options"] = mosaic_options
     manifest.complete = True
     manifest.summary = {"data_pixels": int(data_px), "max_error_px": float(max_err),
                         "gains_db": None if gains is None else [float(g) for g in gains]}

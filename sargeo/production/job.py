@@ -75,9 +75,14 @@ class OrthoJob:
         h = hashlib.sha256()
         for sc, r in zip(self.scenes, self.rasters):
             st = _file_stat(r)
-            h.update(f"{sc.id}|{sc.source}|{r}|{st.st_size}|{st.st_mtime_ns}".encode())
+            # the files themselves, however their paths were spelled (relative, absolute,
+            # through links): the same job from another folder resumes
+            h.update(f"{sc.id}|{_canonical(sc.source)}|{_canonical(r)}|{st.st_size}|"
+                     f"{st.st_mtime_ns}".encode())
             from ..io.scene_json import scene_to_dict
-            h.update(json.dumps(scene_to_dict(sc), sort_keys=True, default=str).encode())
+            d = scene_to_dict(sc)
+            d.pop("raster", None)            # the image: its canonical path above
+            h.update(json.dumps(d, sort_keys=True, default=str).encode())
         for m in self.models:
             h.update(repr((m.kind, m.correction)).encode())
         if self.dem.spec is not None:
@@ -96,6 +101,20 @@ class OrthoJob:
     def tasks(self):
         """(scene index, block tile) of every tile to compute, scene by scene."""
         return [(w.index, t) for w in self.windows for t in w.tiles]
+
+
+def _canonical(path) -> str:
+    """A file's path with links and relative parts resolved (inside a ``/vsizip/{archive}``
+    path, the archive's); other GDAL virtual paths and None as they are."""
+    if path is None:
+        return ""
+    p = str(path)
+    if p.startswith("/vsizip/{") and "}" in p:
+        i = p.index("}")
+        return "/vsizip/{" + os.path.realpath(p[len("/vsizip/{"):i]) + p[i:]
+    if p.startswith("/vsi"):
+        return p
+    return os.path.realpath(p)
 
 
 def _file_stat(path):
