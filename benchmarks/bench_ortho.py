@@ -10,7 +10,8 @@
    image (most of that grid is outside the image: nodata), run in a child process so that the
    measurement is its own;
 4. terrain-flattened gamma0 (--radiometry gamma0-rtc) against the plain ortho on the same
-   rtc-size x rtc-size grid, same run.
+   rtc-size x rtc-size grid, same run;
+5. (--codec-only) one block deflated by GDAL and by sargeo's own encoder.
 """
 
 import argparse
@@ -150,6 +151,41 @@ def whole_vs_floor(folder: Path, a):
     return g2, min(r[0] for r in runs), npx, max(r[1] for r in runs)
 
 
+def codec_part(repeat: int = 40):
+    """Part 5: one 512 x 512 float32 block (speckled power, a NaN margin) deflated with the
+    float predictor by GDAL (libdeflate level 1, in memory) and by sargeo's own encoder
+    (cog_direct.encode_blocks: the predictor kernel + ISA-L level 1), ms per block and the
+    ratio, best of ``repeat``."""
+    import io
+    import warnings
+
+    from rasterio.io import MemoryFile
+    from sargeo.io import cog_direct, tiff
+    lay = cog_direct.layout_for(10000, 10000, 1, "deflate")
+    d = np.random.default_rng(0).gamma(1.0, 1.0, (1, 512, 512)).astype(np.float32)
+    d[:, :, :40] = np.nan
+
+    def gdal():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with MemoryFile() as mf:
+                with mf.open(**lay.profile(512, 512, 1)) as ds:
+                    ds.write(d)
+                buf = mf.read()
+        off, cnt = tiff.tile_index(tiff.read_ifds(io.BytesIO(buf))[0])
+        return [buf[int(off[0]):int(off[0]) + int(cnt[0])]]
+
+    for name, fn in (("GDAL", gdal), ("sargeo", lambda: cog_direct.encode_blocks(d, lay))):
+        fn()
+        best = np.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            n = len(fn()[0])
+            best = min(best, time.perf_counter() - t0)
+        print(f"deflate + float predictor, 512 x 512 float32 block, {name}: {best * 1e3:.2f} ms, "
+              f"ratio {n / d.nbytes:.3f}")
+
+
 def positive_int(text):
     n = int(text)
     if n < 1:
@@ -171,8 +207,12 @@ def main():
                     help="only part 2 (the whole ortho against its floor, deflate)")
     ap.add_argument("--repeat", type=positive_int, default=1,
                     help="part 2 this many times, ortho and floor in turn (best of each)")
+    ap.add_argument("--codec-only", action="store_true",
+                    help="only part 5 (a block deflated by GDAL and by sargeo's own encoder)")
     ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.codec_only:
+        return codec_part()
     if a.child:
         folder, size = Path(a.child[0]), int(a.child[1])
         grid, dt = run_ortho(folder, size, a.res, folder / "mem.tif")

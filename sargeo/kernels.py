@@ -346,6 +346,13 @@ def _twins(fn):
             nb.njit(cache=True, nogil=True)(copy("_serial")))
 
 
+def core_threads() -> int:
+    """Threads for work spread over the cores by sargeo's own thread pools (tiles, block
+    encoders): one per core, at most 4."""
+    import os
+    return max(1, min(4, os.cpu_count() or 1))
+
+
 #: per thread: whether the prange kernels run serially (:func:`serial_kernels`)
 _LOCAL = threading.local()
 

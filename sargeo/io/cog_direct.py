@@ -2,12 +2,13 @@
 second pass over the full resolution.
 
 Whoever computes a tile (a worker) writes it twice: its blocks compressed exactly as they go
-into the COG (a small GeoTIFF of whole COG blocks, compressed by GDAL with the output's
-options, :func:`write_tile_blocks`) and its raw values (``.npy``, which the overviews and the
-mosaic read). Assembling the COG (:func:`assemble`) then computes the overview levels from the
-raw tiles, strip by strip as GDAL's COG driver does (level k from level k - 1, sizes halved
-and rounded down, averages weighted by the overlap of the pixel footprints, nodata left out;
-nearest for layer bands; dB bands averaged as linear power), compresses them through GDAL, and
+into the COG (a small TIFF of whole COG blocks that sargeo writes, :func:`write_tile_blocks`)
+and its raw values (``.npy``, which the overviews and the mosaic read). Assembling the COG
+(:func:`assemble`) then computes the overview levels from the raw tiles, strip by strip as
+GDAL's COG driver does (level k from level k - 1, sizes halved and rounded down, averages
+weighted by the overlap of the pixel footprints, nodata left out; nearest for layer bands; dB
+bands averaged as linear power), compresses them (:func:`encode_blocks`: deflate by sargeo
+itself, the other codecs by GDAL), and
 writes GDAL's COG layout: the ghost header (``LAYOUT=IFDS_BEFORE_DATA``, block leaders and
 trailers), every IFD first (full resolution, then the overviews), then the blocks of the
 smallest overview ... the largest, then the full-resolution blocks, copied byte for byte from
@@ -23,7 +24,6 @@ from __future__ import annotations
 import functools
 import os
 import struct
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -146,7 +146,6 @@ def write_tile_blocks(path, data: np.ndarray, layout: CogLayout, raw: Optional[n
     options on the same block grid (the caller's guarantee); they are not compressed again.
     The other planes go to a block file of their own and a reference file (:func:`ref_path`,
     written last) lists where each plane's blocks are."""
-    import rasterio
     data = np.asarray(data, dtype=np.float32)
     raw = data if raw is None else np.asarray(raw, dtype=np.float32)
     # the raw twin needs no atomic rename: it is complete before the block file exists
@@ -170,31 +169,25 @@ def write_tile_blocks(path, data: np.ndarray, layout: CogLayout, raw: Optional[n
         with atomic_path(ref_path(path), suffix=".json") as tmp:
             tmp.write_text(json.dumps({"planes": planes}))
         return
+    # the blocks as the COG holds them (padded with NaN to whole blocks), in a TIFF that
+    # sargeo writes around them
     b = layout.block
-    rows, cols = data.shape[1], data.shape[2]
-    pr, pc = -(-rows // b) * b, -(-cols // b) * b
-    if (pr, pc) != (rows, cols):
-        pad = np.full((data.shape[0], pr, pc), np.nan, np.float32)
-        pad[:, :rows, :cols] = data
-        data = pad
-    if layout.compress == "deflate":      # sargeo's own encoder, in a TIFF of its own
-        with atomic_path(path, suffix=".tif") as tmp:
-            _write_block_tiff(tmp, _deflate_blocks(data, layout),
-                              _coding_tags(data.shape[0], layout.interleave, layout.compress,
-                                           b), pc, pr, b, tags)
-        return
-    with atomic_path(path, suffix=".tif") as tmp, warnings.catch_warnings():
-        warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
-        with rasterio.open(tmp, "w", **layout.profile(pc, pr, data.shape[0])) as ds:
-            ds.write(data)
-            if tags:
-                ds.update_tags(**tags)
+    pr, pc = -(-data.shape[1] // b) * b, -(-data.shape[2] // b) * b
+    with atomic_path(path, suffix=".tif") as tmp:
+        _write_block_tiff(tmp, encode_blocks(data, layout), coding_tags(layout, data.shape[0]),
+                          pc, pr, b, tags)
+
+
+def coding_tags(layout: CogLayout, bands: Optional[int] = None) -> dict:
+    """GDAL's block-encoding tags (:data:`CODING_TAGS`) of the layout's blocks (of ``bands``
+    bands, default the layout's)."""
+    return _coding_tags(bands or layout.bands, layout.interleave, layout.compress,
+                        layout.block)
 
 
 @functools.lru_cache(maxsize=32)
 def _coding_tags(bands: int, interleave: str, compress: str, block: int) -> dict:
-    """GDAL's block-encoding tags (:data:`CODING_TAGS`) of a GTiff with these options, from
-    one block that GDAL writes in memory."""
+    """:func:`coding_tags`, from one block that GDAL writes in memory."""
     import io
 
     from rasterio.io import MemoryFile
@@ -251,9 +244,9 @@ def read_raw(path, bands=None) -> np.ndarray:
 
 class _Pyramid:
     """The overview levels of an image fed as strips of whole rows, top to bottom; each level
-    writes its rows to a GTiff of the layout's blocks (GDAL compresses them)."""
+    compresses its rows in whole block rows (:func:`encode_blocks`) into one spill file."""
 
-    def __init__(self, layout: CogLayout, kinds, folder: Path, threads: str):
+    def __init__(self, layout: CogLayout, kinds, folder: Path):
         from .. import raster_kernels as rk
         self.kinds = np.asarray(kinds, np.int64)
         self.levels = []
@@ -277,8 +270,8 @@ class _Pyramid:
     def kept(self) -> np.ndarray:
         """The full-resolution rows kept for the rows still to come (bands, k, width): what
         the next strip may begin with (``feed(..., head=k)``) instead of being joined to."""
-        L = self.levels[0] if self.levels else None
-        if L is None or L["buf"] is None:
+        L = self.levels[0]
+        if L["buf"] is None:
             return np.zeros((len(self.kinds), 0, self.layout.width), np.float32)
         return L["buf"]
 
@@ -409,10 +402,10 @@ class CogBuilder:
     goes into the overviews; :meth:`finish` writes the file. Pixels no tile covers are NaN.
     ``kinds`` per band: raster_kernels.OVR_MEAN, OVR_DB or OVR_NEAREST."""
 
-    def __init__(self, layout: CogLayout, kinds, folder, threads: str = "ALL_CPUS"):
+    def __init__(self, layout: CogLayout, kinds, folder):
         self.layout = layout
         self.folder = Path(folder)
-        self.pyr = _Pyramid(layout, kinds, self.folder, threads) if layout.levels else None
+        self.pyr = _Pyramid(layout, kinds, self.folder) if layout.levels else None
         nbx, nby = layout.blocks(layout.width, layout.height)
         # per plane (:attr:`CogLayout.planes`), the source of every full-resolution block
         self.src = [[[None] * nbx for _ in range(nby)] for _ in range(layout.planes)]
@@ -436,11 +429,12 @@ class CogBuilder:
         from concurrent.futures import ThreadPoolExecutor
         data = np.ascontiguousarray(data, dtype=np.float32)
         if self.pool is None:
-            import os
             import threading
-            # GDAL compresses without the GIL: one encoder per core keeps every core busy
-            # while the caller computes the next tiles (deflate costs as much as the tile)
-            self.workers = max(1, min(4, os.cpu_count() or 1))
+
+            from ..kernels import core_threads
+            # the encoders run without the GIL: one per core keeps every core busy while
+            # the caller computes the next tiles (deflate costs about as much as the tile)
+            self.workers = core_threads()
             self.pool = ThreadPoolExecutor(self.workers)
             self.lock = threading.Lock()
             self.spill = open(self.folder / "blocks.bin", "wb")
@@ -530,15 +524,9 @@ class CogBuilder:
         lay = self.layout
         geo = _template_tags(self.folder, crs_wkt, transform, tags, descriptions, lay.bands)
         # a block of nodata, for the blocks no tile covers
-        nan_path = self.folder / "nan.tif"
-        write_tile_blocks(nan_path, np.full((lay.bands, lay.block, lay.block), np.nan,
-                                            np.float32), lay)
-        coding, noff, ncnt = _blocks_of(nan_path)
-        with open(nan_path, "rb") as f:
-            f.seek(int(noff[0]))
-            nan_block = f.read(int(ncnt[0]))
-        coding = {k: v for k, v in coding.items() if k in CODING_TAGS}
-        _write(Path(out_path), lay, geo, coding, self.src, nan_block, levels)
+        nan_block = encode_blocks(np.full((lay.bands, lay.block, lay.block), np.nan,
+                                          np.float32), lay)[0]
+        _write(Path(out_path), lay, geo, coding_tags(lay), self.src, nan_block, levels)
 
 
 def _placeholder():
@@ -549,8 +537,9 @@ def _placeholder():
 
 
 def encode_blocks(data: np.ndarray, layout: CogLayout) -> list:
-    """The compressed COG blocks (bytes, row-major) of a tile's values (bands, rows, cols)
-    on the layout's block grid (padded with NaN), compressed by GDAL in memory."""
+    """The compressed COG blocks (bytes; plane after plane, each row-major) of a tile's
+    values (bands, rows, cols) on the layout's block grid (padded with NaN): deflate by
+    :func:`_deflate_blocks`, the other codecs by GDAL in memory."""
     import io
 
     from rasterio.io import MemoryFile
@@ -600,7 +589,7 @@ def _deflate_blocks(data: np.ndarray, layout: CogLayout) -> list:
 
 
 def assemble(out_path, layout: CogLayout, tiles, crs_wkt: str, transform, descriptions,
-             kinds, tags: Optional[dict] = None, work_dir=None, threads: str = "ALL_CPUS"):
+             kinds, tags: Optional[dict] = None, work_dir=None):
     """Write the COG ``out_path`` (atomically) from tile files ``tiles``: (block file, row0,
     col0, rows, cols) in output pixels, on the layout's block grid (row0, col0 multiples of
     the block, rows and cols too except at the right and bottom edges); pixels no tile
@@ -610,7 +599,7 @@ def assemble(out_path, layout: CogLayout, tiles, crs_wkt: str, transform, descri
     folder = Path(work_dir) if work_dir is not None else out_path.parent
     folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f".{out_path.name}.", dir=folder) as tmpd:
-        cb = CogBuilder(layout, kinds, tmpd, threads)
+        cb = CogBuilder(layout, kinds, tmpd)
         for t in sorted(tiles, key=lambda t: (t[1], t[2])):
             cb.add_file(*t)
         cb.finish(out_path, crs_wkt, transform, descriptions, tags)
@@ -621,8 +610,7 @@ def _write(out_path, layout: CogLayout, geo: dict, coding: dict, src, nan_block:
     """The COG file: header, ghost header, IFDs, then the blocks (smallest overview first,
     full resolution last), each with its size before it and its last 4 bytes after it."""
     src = [row for plane in src for row in plane]       # plane after plane, row-major
-    sizes0 = [[(len(nan_block) if s is None else len(s) if isinstance(s, bytes) else s[2])
-               for s in row] for row in src]
+    sizes0 = [[_ref_size(s, nan_block) for s in row] for row in src]
     level_sizes = [cnt for _, _, cnt in levels]
     data_bytes = sum(sum(r) for r in sizes0) + sum(int(c.sum()) for c in level_sizes)
     n_blocks = sum(len(r) for r in sizes0) + sum(c.size for c in level_sizes)
@@ -685,15 +673,17 @@ def _write(out_path, layout: CogLayout, geo: dict, coding: dict, src, nan_block:
             try:
                 for row in src:
                     for s in row:
-                        if s is None:
-                            out.put(nan_block)
-                        elif isinstance(s, bytes):
-                            out.put(s)
-                        else:
-                            out.copy(*s)
+                        out.block(s, nan_block)
             finally:
                 out.close()
             assert os.lseek(f.fileno(), 0, os.SEEK_CUR) == pos
+
+
+def _ref_size(ref, nan_block: bytes) -> int:
+    """The byte count of a full-resolution block given by its reference in
+    :attr:`CogBuilder.src`: None (no tile: the nodata block), the compressed bytes (held in
+    memory) or (file, offset, byte count)."""
+    return len(nan_block) if ref is None else len(ref) if isinstance(ref, bytes) else ref[2]
 
 
 class _BlockCopier:
@@ -705,6 +695,13 @@ class _BlockCopier:
         self.fd = fd
         self.handles = {}
         self.kernel_copy = hasattr(os, "copy_file_range")
+
+    def block(self, ref, nan_block: bytes):
+        """A full-resolution block by its reference (:func:`_ref_size`)."""
+        if ref is None or isinstance(ref, bytes):
+            self.put(nan_block if ref is None else ref)
+        else:
+            self.copy(*ref)
 
     def put(self, data: bytes):
         _write_all(self.fd, struct.pack("<I", len(data)) + data + data[-4:])

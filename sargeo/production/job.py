@@ -109,21 +109,27 @@ def _canonical(path) -> str:
     if path is None:
         return ""
     p = str(path)
-    if p.startswith("/vsizip/{") and "}" in p:
-        i = p.index("}")
-        return "/vsizip/{" + os.path.realpath(p[len("/vsizip/{"):i]) + p[i:]
+    archive = _archive_of(p)
+    if archive is not None:
+        return "/vsizip/{" + os.path.realpath(archive) + p[p.index("}"):]
     if p.startswith("/vsi"):
         return p
     return os.path.realpath(p)
+
+
+def _archive_of(path: str):
+    """The archive of a ``/vsizip/{archive}/...`` path (as :mod:`sargeo.io.safe` names the
+    image of a zipped SAFE), else None."""
+    if path.startswith("/vsizip/{") and "}" in path:
+        return path[len("/vsizip/{"):path.index("}")]
+    return None
 
 
 def _file_stat(path):
     """``os.stat`` of an image, or of the archive that holds it (``/vsizip/{archive}/...``,
     as :mod:`sargeo.io.safe` names the image of a zipped SAFE)."""
     p = str(path)
-    if p.startswith("/vsizip/{") and "}" in p:
-        p = p[len("/vsizip/{"):p.index("}")]
-    return os.stat(p)
+    return os.stat(_archive_of(p) or p)
 
 
 def _safe(name: str) -> str:
@@ -168,13 +174,6 @@ def _source(path, scene):
     while len(sources) > 4:
         sources.pop(next(iter(sources))).close()
     return src
-
-
-def close_sources():
-    """Close this thread's open images (a thread that is done with its tiles)."""
-    sources = getattr(_LOCAL, "sources", None) or {}
-    while sources:
-        sources.popitem()[1].close()
 
 
 def tile_values(job: OrthoJob, scene_index: int, tile: Tile):
@@ -271,8 +270,7 @@ def assemble_scene(job: OrthoJob, scene_index: int, out_path, tags: dict,
     if cog is not None and (cog.width, cog.height) == (grid.width, grid.height):
         from ..io.cog_direct import assemble
         assemble(out_path, cog, tiles, grid.crs.to_wkt(), grid.transform, layout.descriptions,
-                 overview_kinds(job.options, layout.image_bands, layout.count), tags,
-                 threads=threads)
+                 overview_kinds(job.options, layout.image_bands, layout.count), tags)
         return str(out_path)
     from ..io.cog import write_cog_from_tiles
     write_cog_from_tiles(out_path, grid.width, grid.height, grid.crs.to_wkt(), grid.transform,

@@ -94,12 +94,12 @@ def _threaded_tiles(job: OrthoJob, builder):
     """The records of the job's tiles, computed by one thread per core (each tile's kernels
     serial: the tiles are the parallel work; the GIL is free in the kernels, OpenCV, GDAL
     and PROJ) and given to ``builder`` in the job's order, the order the COG needs."""
-    import os
     from collections import deque
     from concurrent.futures import ThreadPoolExecutor
+    from itertools import islice
 
-    from ..kernels import serial_kernels
-    workers = max(1, min(4, os.cpu_count() or 1))
+    from ..kernels import core_threads, serial_kernels
+    workers = core_threads()
 
     def one(k, t):
         with serial_kernels():
@@ -109,12 +109,8 @@ def _threaded_tiles(job: OrthoJob, builder):
 
     pool = ThreadPoolExecutor(workers, thread_name_prefix="sargeo-tile")
     try:
-        ahead = deque()
         tasks = iter(job.tasks())
-        for k, t in tasks:
-            ahead.append(pool.submit(one, k, t))
-            if len(ahead) >= 2 * workers:
-                break
+        ahead = deque(pool.submit(one, k, t) for k, t in islice(tasks, 2 * workers))
         while ahead:
             t, res, record = ahead.popleft().result()
             nxt = next(tasks, None)
