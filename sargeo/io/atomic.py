@@ -56,13 +56,16 @@ def _alive(pid: int) -> bool:
 
 
 @contextlib.contextmanager
-def atomic_path(path, suffix: str = ""):
+def atomic_path(path, suffix: str = "", clean: bool = True):
     """Yield a temporary path beside ``path``; on success it is renamed to ``path``. The
-    leftovers of killed runs for the same output are removed first."""
+    leftovers of killed runs for the same output are removed first, unless ``clean`` is
+    False: for the files of a work folder whose owner removes them once at its start (a
+    listing of a folder of thousands of tiles per tile costs more than the tile's write)."""
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     folder.mkdir(parents=True, exist_ok=True)
-    remove_stale(folder, path.name)
+    if clean:
+        remove_stale(folder, path.name)
     fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path.name), suffix=suffix or ".part",
                                dir=folder)
     os.close(fd)

@@ -34,7 +34,7 @@ def write_tile(path, data: np.ndarray, tags=None) -> None:
     import rasterio
     profile = dict(driver="GTiff", width=data.shape[2], height=data.shape[1],
                    count=data.shape[0], dtype=data.dtype.name, interleave="band")
-    with atomic_path(path, suffix=".tif") as tmp, warnings.catch_warnings():
+    with atomic_path(path, suffix=".tif", clean=False) as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
         with rasterio.open(tmp, "w", **profile) as ds:
             ds.write(data)

@@ -166,14 +166,14 @@ def write_tile_blocks(path, data: np.ndarray, layout: CogLayout, raw: Optional[n
             raw_path(own).unlink()
         planes = [[str(reuse[q]), 0] if q in reuse else [str(own), rest.index(q)]
                   for q in range(layout.planes)]
-        with atomic_path(ref_path(path), suffix=".json") as tmp:
+        with atomic_path(ref_path(path), suffix=".json", clean=False) as tmp:
             tmp.write_text(json.dumps({"planes": planes}))
         return
     # the blocks as the COG holds them (padded with NaN to whole blocks), in a TIFF that
     # sargeo writes around them
     b = layout.block
     pr, pc = -(-data.shape[1] // b) * b, -(-data.shape[2] // b) * b
-    with atomic_path(path, suffix=".tif") as tmp:
+    with atomic_path(path, suffix=".tif", clean=False) as tmp:
         _write_block_tiff(tmp, encode_blocks(data, layout), coding_tags(layout, data.shape[0]),
                           pc, pr, b, tags)
 

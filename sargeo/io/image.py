@@ -17,6 +17,20 @@ def is_complex_dtype(name: str) -> bool:
 
 _OPEN_LOCK = threading.Lock()
 
+#: GDAL's block cache while an ortho reads its source windows (MB): about two rows of tiles'
+#: windows of a wide scene. GDAL's default (5 % of the memory) kept a copy of every block of
+#: the image (each block is read for one or two tiles), which cost the memory of the image
+#: and the page faults of filling it: 1.3 GB and a third of the system time of
+#: bench_ortho.py's ortho
+SOURCE_CACHE_MB = 256
+
+
+def source_reads():
+    """The environment of the reads of an ortho's source windows (within it, GDAL's block
+    cache is :data:`SOURCE_CACHE_MB`). Enter it in one thread of a process at a time."""
+    import rasterio
+    return rasterio.Env(GDAL_CACHEMAX=SOURCE_CACHE_MB)
+
 
 def open_source(raster_path, scene):
     """The scene's image, opened with rasterio (or, for an image inside a container file,

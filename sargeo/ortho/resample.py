@@ -5,6 +5,7 @@ of an ortho."""
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,14 +15,42 @@ from ..io.image import is_complex_dtype
 from .options import RESAMPLING, OrthoOptions
 
 
+#: per thread: the buffer the source windows of its tiles are read into (one window is in use
+#: at a time: fresh memory per tile costs its page faults again, a few MB every tile)
+_BUFFERS = threading.local()
+
+
+#: the GDAL data types read into a buffer as they are (not complex_int16, which rasterio
+#: reads as complex64)
+_NUMPY_TYPES = {"uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64",
+                "complex64", "complex128"}
+
+
+def _window_buffer(shape, dtype) -> np.ndarray:
+    """This thread's read buffer as an array of ``shape``: valid until its next call."""
+    n = int(np.prod(shape))
+    dtype = np.dtype(dtype)
+    buf = getattr(_BUFFERS, "buf", None)
+    if buf is None or buf.dtype != dtype or buf.size < n:
+        buf = _BUFFERS.buf = np.empty(max(n, 1 << 20), dtype)
+    return buf[:n].reshape(shape)
+
+
 def _read_window(src, bands, r0, r1, c0, c1, fr, fc):
-    """Source pixels rows r0..r1-1, cols c0..c1-1 of ``bands``, averaged by (fr, fc)."""
+    """Source pixels rows r0..r1-1, cols c0..c1-1 of ``bands``, averaged by (fr, fc). The
+    full-resolution window of a GDAL dataset is this thread's read buffer (used before the
+    thread reads the next)."""
     from rasterio.enums import Resampling
+    from rasterio.io import DatasetReaderBase
     from rasterio.windows import Window
     win = Window(c0, r0, c1 - c0, r1 - r0)
     out_shape = (len(bands), max(1, math.ceil((r1 - r0) / fr)), max(1, math.ceil((c1 - c0) / fc)))
     if fr == 1 and fc == 1:
-        return src.read(bands, window=win)
+        kinds = {src.dtypes[b - 1] for b in bands} if isinstance(src, DatasetReaderBase) \
+            else ()
+        if len(kinds) == 1 and next(iter(kinds)) in _NUMPY_TYPES:
+            return src.read(bands, window=win, out=_window_buffer(out_shape, kinds.pop()))
+        return src.read(bands, window=win)       # e.g. complex_int16: rasterio converts
     return src.read(bands, window=win, out_shape=out_shape, resampling=Resampling.average)
 
 

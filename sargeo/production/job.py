@@ -204,8 +204,10 @@ def tile_record(scene_index: int, tile: Tile, res, t0: float) -> dict:
 def compute_tile(job: OrthoJob, scene_index: int, tile: Tile) -> dict:
     """Compute one (scene, block tile) and write its tile file atomically; returns a small
     record (pixels, data pixels, largest checked interpolation error, seconds)."""
+    from ..io.image import source_reads
     t0 = time.perf_counter()
-    res, layout = tile_values(job, scene_index, tile)
+    with source_reads():
+        res, layout = tile_values(job, scene_index, tile)
     data = res.data
     if res.score is not None:
         data = np.concatenate([data, res.score[None].astype(data.dtype)])

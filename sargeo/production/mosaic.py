@@ -227,7 +227,7 @@ def winner_row(job, row0: int) -> dict:
         mosaic_winners(scores, np.asarray(idx, np.int32), out)   # winners(), compiled
         win[:, c0:c0 + tile.cols] = out
     path = winner_path(job, row0)
-    with atomic_path(path, suffix=".npy") as tmp:
+    with atomic_path(path, suffix=".npy", clean=False) as tmp:
         with open(tmp, "wb") as f:
             np.save(f, win)
     return dict(row0=row0, seconds=time.perf_counter() - t0)

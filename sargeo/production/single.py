@@ -51,7 +51,9 @@ def single_scene_ortho(model, raster_path, dem, grid: OutputGrid, out_path,
     gone = remove_stale(folder, out_path.name)       # what a killed run left (SIGKILL)
     if gone:
         log.info("removed %d temporary folder(s) of a killed run for %s", gone, out_path)
-    with tempfile.TemporaryDirectory(prefix=temp_prefix(out_path.name), dir=folder) as tmp:
+    from ..io.image import source_reads
+    with tempfile.TemporaryDirectory(prefix=temp_prefix(out_path.name), dir=folder) as tmp, \
+            source_reads():
         src = DemSource(None, dem)
         job = plan_single(model, raster_path, dem, src, grid, options, tmp)
         n = len(job.windows[0].tiles)
@@ -98,6 +100,8 @@ def _threaded_tiles(job: OrthoJob, builder):
     from concurrent.futures import ThreadPoolExecutor
     from itertools import islice
 
+    from threadpoolctl import threadpool_limits
+
     from ..kernels import core_threads, serial_kernels
     workers = core_threads()
 
@@ -108,6 +112,9 @@ def _threaded_tiles(job: OrthoJob, builder):
         return t, res, tile_record(k, t, res, t0)
 
     pool = ThreadPoolExecutor(workers, thread_name_prefix="sargeo-tile")
+    # BLAS single-threaded as well (the small products of the geometry): its own threads
+    # beside the tile threads spin on the cores the tiles need
+    blas = threadpool_limits(limits=1, user_api="blas")
     try:
         tasks = iter(job.tasks())
         ahead = deque(pool.submit(one, k, t) for k, t in islice(tasks, 2 * workers))
@@ -120,6 +127,7 @@ def _threaded_tiles(job: OrthoJob, builder):
             yield record
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+        blas.restore_original_limits()
 
 
 def plan_single(model, raster_path, dem, dem_source, grid, options, work_dir) -> OrthoJob:
