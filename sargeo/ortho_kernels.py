@@ -29,43 +29,52 @@ def interpolated_lut(node_r, node_c, nodes, dem, geoid_offset_m, h0, h1, h2, lin
     out_c = np.empty((rows, cols))
     cj, cw = node_cells(node_c, cols)
     ncn = nodes.shape[2]
+    # the pixels of each node interval j: [start[j], start[j + 1])
+    start = np.full(ncn, cols, np.int64)
+    for k in range(cols - 1, -1, -1):
+        start[cj[k]] = k
+    for j in range(ncn - 2, -1, -1):
+        start[j] = min(start[j], start[j + 1])
     i0 = 1.0 / ((h0 - h1) * (h0 - h2))
     i1 = 1.0 / ((h1 - h0) * (h1 - h2))
     i2 = 1.0 / ((h2 - h0) * (h2 - h1))
     for i in nb.prange(rows):
         q, rw = node_row(node_r, i)
-        # the 8 node layers interpolated to this row once; per pixel only along the row
-        rv = np.empty((ncn, 8))
-        for j in range(ncn):
-            for L in range(8):
-                rv[j, L] = nodes[L, q, j] * (1.0 - rw) + nodes[L, q + 1, j] * rw
-        for k in range(cols):
-            j = cj[k]
-            w = cw[k]
-            u = 1.0 - w
-            h = bilinear_at(dem, rv[j, 0] * u + rv[j + 1, 0] * w,
-                            rv[j, 1] * u + rv[j + 1, 1] * w)
-            if not h == h:
-                out_l[i, k] = math.nan
-                out_c[i, k] = math.nan
-                continue
-            h += geoid_offset_m
-            a = h - h0
-            b = h - h1
-            c = h - h2
-            w0 = b * c * i0
-            w1 = a * c * i1
-            w2 = a * b * i2
-            ln = (w0 * (rv[j, 2] * u + rv[j + 1, 2] * w) + w1 * (rv[j, 3] * u + rv[j + 1, 3] * w)
-                  + w2 * (rv[j, 4] * u + rv[j + 1, 4] * w))
-            cl = (w0 * (rv[j, 5] * u + rv[j + 1, 5] * w) + w1 * (rv[j, 6] * u + rv[j + 1, 6] * w)
-                  + w2 * (rv[j, 7] * u + rv[j + 1, 7] * w))
-            if (ln >= -0.5 and ln <= lines - 0.5 and cl >= -0.5 and cl <= columns - 0.5):
-                out_l[i, k] = ln
-                out_c[i, k] = cl
-            else:
-                out_l[i, k] = math.nan
-                out_c[i, k] = math.nan
+        # the 8 node layers interpolated to this row once; per pixel only along the row,
+        # interval by interval (its two nodes' values held while its pixels are computed)
+        rv = np.empty((8, ncn))
+        for L in range(8):
+            for j in range(ncn):
+                rv[L, j] = nodes[L, q, j] * (1.0 - rw) + nodes[L, q + 1, j] * rw
+        hh = np.empty(cols)
+        ol = out_l[i]
+        oc = out_c[i]
+        for j in range(ncn - 1):
+            x0, x1, y0, y1 = rv[0, j], rv[0, j + 1], rv[1, j], rv[1, j + 1]
+            for k in range(start[j], start[j + 1]):
+                w = cw[k]
+                u = 1.0 - w
+                hh[k] = bilinear_at(dem, x0 * u + x1 * w, y0 * u + y1 * w)
+            la, lb, ma, mb, na, nb_ = rv[2, j], rv[2, j + 1], rv[3, j], rv[3, j + 1], rv[4, j], \
+                rv[4, j + 1]
+            ca, cb, da, db, ea, eb = rv[5, j], rv[5, j + 1], rv[6, j], rv[6, j + 1], rv[7, j], \
+                rv[7, j + 1]
+            for k in range(start[j], start[j + 1]):
+                w = cw[k]
+                u = 1.0 - w
+                # no DEM height: NaN, which the inside test below turns into NaN outputs
+                h = hh[k] + geoid_offset_m
+                a = h - h0
+                b = h - h1
+                c = h - h2
+                w0 = b * c * i0
+                w1 = a * c * i1
+                w2 = a * b * i2
+                ln = w0 * (la * u + lb * w) + w1 * (ma * u + mb * w) + w2 * (na * u + nb_ * w)
+                cl = w0 * (ca * u + cb * w) + w1 * (da * u + db * w) + w2 * (ea * u + eb * w)
+                inside = ln >= -0.5 and ln <= lines - 0.5 and cl >= -0.5 and cl <= columns - 0.5
+                ol[k] = ln if inside else math.nan
+                oc[k] = cl if inside else math.nan
     return out_l, out_c
 
 
@@ -131,6 +140,39 @@ def finite_bounds(line, col):
     if lmin == math.inf:
         return math.nan, math.nan, math.nan, math.nan
     return lmin, lmax, cmin, cmax
+
+
+@nb.njit(cache=True, nogil=True)
+def count_finite(a):
+    """The number of finite entries of ``a`` (1-D)."""
+    n = 0
+    for i in range(a.size):
+        v = a[i]
+        if v - v == 0.0:
+            n += 1
+    return n
+
+
+@nb.njit(cache=True, nogil=True)
+def finite_indices(a, ranks):
+    """The indices into ``a`` (1-D) of its finite entries of the given ranks (0: the first
+    finite entry; ranks below :func:`count_finite`, in any order, repeats allowed): what
+    ``np.flatnonzero(np.isfinite(a))[ranks]`` gives, in one pass and without the index of
+    every finite entry."""
+    order = np.argsort(ranks)
+    out = np.empty(ranks.size, np.int64)
+    n = 0
+    m = 0
+    for i in range(a.size):
+        if m == ranks.size:
+            break
+        v = a[i]
+        if v - v == 0.0:
+            while m < ranks.size and ranks[order[m]] == n:
+                out[order[m]] = i
+                m += 1
+            n += 1
+    return out
 
 
 @_sized(lambda line, *a: line.size)

@@ -131,3 +131,81 @@ def test_scene_validation_names_file_and_field(scene_file, mutate, field):
         read_scene(scene_file)
     assert str(scene_file) in str(exc.value)
     assert field in str(exc.value)
+
+
+def test_finite_indices_are_the_ranked_finite_entries():
+    from sargeo import ortho_kernels
+    rng = np.random.default_rng(0)
+    for trial in range(50):
+        a = rng.random(int(rng.integers(1, 2000)))
+        a[rng.random(a.size) < rng.random()] = np.nan
+        a[rng.random(a.size) < 0.01] = np.inf
+        idx = np.flatnonzero(np.isfinite(a))
+        assert ortho_kernels.count_finite(a) == idx.size
+        if idx.size:
+            ranks = rng.integers(0, idx.size, 64)
+            np.testing.assert_array_equal(ortho_kernels.finite_indices(a, ranks), idx[ranks])
+
+
+def _lut_reference(nr, nc, nodes, dem, off, levels, lines, columns, rows, cols):
+    """interpolated_lut's definition in numpy: node layers bilinear to every pixel, the DEM
+    bilinear at the interpolated index, the quadratic in height through the three levels."""
+    from scipy.interpolate import RegularGridInterpolator
+    rr, cc = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    pts = np.stack([rr.ravel(), cc.ravel()], axis=1)
+    lay = [RegularGridInterpolator((nr, nc), nodes[k])(pts).reshape(rows, cols) for k in range(8)]
+    x, y = lay[0], lay[1]
+    inside_dem = (x >= 0) & (y >= 0) & (x <= dem.shape[1] - 1) & (y <= dem.shape[0] - 1)
+    h = np.full((rows, cols), np.nan)
+    h[inside_dem] = RegularGridInterpolator(
+        (np.arange(dem.shape[0]), np.arange(dem.shape[1])), dem)(
+        np.stack([y[inside_dem], x[inside_dem]], axis=1))
+    h = h + off
+    h0, h1, h2 = levels
+    w0 = (h - h1) * (h - h2) / ((h0 - h1) * (h0 - h2))
+    w1 = (h - h0) * (h - h2) / ((h1 - h0) * (h1 - h2))
+    w2 = (h - h0) * (h - h1) / ((h2 - h0) * (h2 - h1))
+    ln = w0 * lay[2] + w1 * lay[3] + w2 * lay[4]
+    cl = w0 * lay[5] + w1 * lay[6] + w2 * lay[7]
+    ok = (ln >= -0.5) & (ln <= lines - 0.5) & (cl >= -0.5) & (cl <= columns - 0.5)
+    return np.where(ok, ln, np.nan), np.where(ok, cl, np.nan)
+
+
+@pytest.mark.parametrize("serial", [True, False])
+def test_interpolated_lut_against_its_definition(serial):
+    """The compiled per-pixel geometry interpolation equals its definition in numpy (scipy's
+    interpolators) to 1e-9 px, NaN where the DEM has no height or the position is outside
+    the image, for node spacings from 2 to 31 px and tiles of any size."""
+    from sargeo import ortho_kernels
+    rng = np.random.default_rng(3)
+    for trial in range(12):
+        step = int(rng.integers(2, 32))
+        rows, cols = int(rng.integers(3, 300)), int(rng.integers(3, 300))
+        nr = np.unique(np.r_[np.arange(0, rows, step), rows - 1])
+        nc = np.unique(np.r_[np.arange(0, cols, step), cols - 1])
+        dem = 300 + 40 * rng.random((60, 60))
+        dem[rng.random(dem.shape) < 0.03] = np.nan
+        R, C = np.meshgrid(nr, nc, indexing="ij")
+        nodes = np.empty((8, nr.size, nc.size))
+        nodes[0] = 1 + C * rng.uniform(0.02, 0.2) + R * 0.01
+        nodes[1] = 4 + R * rng.uniform(0.02, 0.2) - C * 0.01
+        for k in range(3):
+            nodes[2 + k] = rng.uniform(-5, 50) + R * 1.6 + C * 0.1 + 3 * k + rng.normal(0, 0.2, R.shape)
+            nodes[5 + k] = rng.uniform(-5, 50) + C * 2.0 - R * 0.05 + 40 * k + rng.normal(0, 0.2, R.shape)
+        args = (nr, nc, nodes, dem, 0.7, 290.0, 320.0, 350.0, 400.0, 500.0, rows, cols)
+        if serial:
+            with kernels.serial_kernels():
+                line, col = ortho_kernels.interpolated_lut(*args)
+        else:
+            line, col = ortho_kernels.interpolated_lut(*args)
+        ref_l, ref_c = _lut_reference(nr, nc, nodes, dem, 0.7, (290.0, 320.0, 350.0), 400.0,
+                                      500.0, rows, cols)
+        both = np.isfinite(ref_l) & np.isfinite(line)
+        # NaN alike except where a position within rounding of the image edge is called
+        # inside by one and outside by the other
+        edge = (np.abs(ref_l + 0.5) < 1e-6) | (np.abs(ref_l - 399.5) < 1e-6) | \
+            (np.abs(ref_c + 0.5) < 1e-6) | (np.abs(ref_c - 499.5) < 1e-6)
+        assert np.all((np.isfinite(ref_l) == np.isfinite(line)) | edge)
+        assert both.sum() > 0.2 * line.size
+        np.testing.assert_allclose(line[both], ref_l[both], atol=1e-9, rtol=0)
+        np.testing.assert_allclose(col[both], ref_c[both], atol=1e-9, rtol=0)

@@ -150,8 +150,9 @@ def _interpolated(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem, st
         line = np.where(inside, line, np.nan)
         col = np.where(inside, col, np.nan)
     # check against the exact solution
-    inside_idx = np.flatnonzero(np.isfinite(line))
-    pick = (rng.choice(inside_idx, checks) if inside_idx.size
+    # random pixels inside the image (as rng.choice among the finite ones draws them)
+    n_in = ortho_kernels.count_finite(line.ravel())
+    pick = (ortho_kernels.finite_indices(line.ravel(), rng.integers(0, n_in, checks)) if n_in
             else rng.integers(0, line.size, checks))
     pr = np.concatenate([[0, 0, tile.rows - 1, tile.rows - 1], pick // tile.cols])
     pc = np.concatenate([[0, tile.cols - 1, 0, tile.cols - 1], pick % tile.cols])

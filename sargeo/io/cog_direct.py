@@ -415,6 +415,8 @@ class CogBuilder:
         self.pool = None
         self.pending = []
         self.in_memory = 0            # bytes of compressed blocks held in memory
+        self._strips = [None, None]   # the two strip buffers (:meth:`_strip_buffer`)
+        self._turn = 0
 
     # -- tiles
     def add_file(self, path, r0: int, c0: int, rows: int, cols: int):
@@ -478,12 +480,22 @@ class CogBuilder:
             # the strip begins with the rows the overviews keep (no copy of it to join them)
             kept = self.pyr.kept()
             k = kept.shape[1]
-            a = np.empty((self.layout.bands, k + rows, self.layout.width), np.float32)
+            a = self._strip_buffer((self.layout.bands, k + rows, self.layout.width))
             a[:, :k] = kept
             a[:, k:] = np.nan
             self.strip = (r0, a, k)
         _, a, k = self.strip
         a[:, k:, c0:c0 + values.shape[2]] = values
+
+    def _strip_buffer(self, shape) -> np.ndarray:
+        """An array of ``shape`` for the next strip: two buffers in turn (the rows kept from
+        the last strip, a view of one, are copied into the other; nothing else keeps either),
+        so that the strips of a large output do not each fault in fresh memory."""
+        n = int(np.prod(shape))
+        self._turn = 1 - self._turn
+        if self._strips[self._turn] is None or self._strips[self._turn].size < n:
+            self._strips[self._turn] = np.empty(n, np.float32)
+        return self._strips[self._turn][:n].reshape(shape)
 
     def _flush_strip(self):
         r0, a, k = self.strip

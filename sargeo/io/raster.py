@@ -33,7 +33,7 @@ class Dem:
         ys = np.array([0, 0, rows, rows], float)
         x = t.a * xs + t.b * ys + t.c
         y = t.d * xs + t.e * ys + t.f
-        lon, lat = _transformer(_crs_key(self.crs), _crs_key(pyproj.CRS.from_epsg(4326))
+        lon, lat = _transformer(_crs_key(self.crs), _crs_key("EPSG:4326")
                                 ).transform(x, y)
         return (float(np.min(lon)), float(np.min(lat)), float(np.max(lon)), float(np.max(lat)))
 
@@ -41,7 +41,7 @@ class Dem:
         """Bilinear ellipsoidal height at geodetic lon/lat (deg); NaN outside or on nodata."""
         lon = np.asarray(lon_deg, dtype=float)
         lat = np.asarray(lat_deg, dtype=float)
-        x, y = _transformer(_crs_key(pyproj.CRS.from_epsg(4326)), _crs_key(self.crs)).transform(
+        x, y = _transformer(_crs_key("EPSG:4326"), _crs_key(self.crs)).transform(
             lon, lat)
         return self.sample(np.asarray(x), np.asarray(y))
 
