@@ -410,7 +410,8 @@ class CogBuilder:
         # per plane (:attr:`CogLayout.planes`), the source of every full-resolution block
         self.src = [[[None] * nbx for _ in range(nby)] for _ in range(layout.planes)]
         self.fed = 0                  # rows given to the overviews
-        self.strip = None             # the current row of tiles: (row0, values, kept rows)
+        self.strip = None             # the current row of tiles: (row0, values, kept rows,
+        #                               the column ranges the tiles gave)
         self.spill = None
         self.pool = None
         self.pending = []
@@ -482,10 +483,10 @@ class CogBuilder:
             k = kept.shape[1]
             a = self._strip_buffer((self.layout.bands, k + rows, self.layout.width))
             a[:, :k] = kept
-            a[:, k:] = np.nan
-            self.strip = (r0, a, k)
-        _, a, k = self.strip
+            self.strip = (r0, a, k, [])
+        _, a, k, covered = self.strip
         a[:, k:, c0:c0 + values.shape[2]] = values
+        covered.append((c0, c0 + values.shape[2]))
 
     def _strip_buffer(self, shape) -> np.ndarray:
         """An array of ``shape`` for the next strip: two buffers in turn (the rows kept from
@@ -498,8 +499,14 @@ class CogBuilder:
         return self._strips[self._turn][:n].reshape(shape)
 
     def _flush_strip(self):
-        r0, a, k = self.strip
+        r0, a, k, covered = self.strip
         self.strip = None
+        # NaN where no tile of the row gave values (only there: most rows are covered whole)
+        at = 0
+        for c0, c1 in sorted(covered) + [(self.layout.width, self.layout.width)]:
+            if c0 > at:
+                a[:, k:, at:c0] = np.nan
+            at = max(at, c1)
         self.fed = r0 + a.shape[1] - k
         self.pyr.feed(a, last=self.fed == self.layout.height, head=k)
 

@@ -149,10 +149,12 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
             res = parts[0] + 1j * parts[1]
             res = np.abs(res) if amplitude else res
         else:
+            # straight into the output band
             res = cv2.remap(np.ascontiguousarray(arr, dtype=np.float32), map_x, map_y, interp,
-                            borderMode=cv2.BORDER_REPLICATE)
-        np.copyto(res, np.nan, where=invalid)
-        out[b] = res
+                            dst=out[b], borderMode=cv2.BORDER_REPLICATE)
+        if not np.shares_memory(res, out[b]):
+            out[b] = res
+        np.copyto(out[b], np.nan, where=invalid)
     return out
 
 
