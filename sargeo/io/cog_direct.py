@@ -617,7 +617,10 @@ def assemble(out_path, layout: CogLayout, tiles, crs_wkt: str, transform, descri
     out_path = Path(out_path)
     folder = Path(work_dir) if work_dir is not None else out_path.parent
     folder.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=f".{out_path.name}.", dir=folder) as tmpd:
+    from .atomic import temp_prefix
+    # named as this process's temporary for the output: a killed run's is removed by the
+    # next run's atomic write of the same output
+    with tempfile.TemporaryDirectory(prefix=temp_prefix(out_path.name), dir=folder) as tmpd:
         cb = CogBuilder(layout, kinds, tmpd)
         for t in sorted(tiles, key=lambda t: (t[1], t[2])):
             cb.add_file(*t)

@@ -344,7 +344,10 @@ def _mosaic(job, executor, mosaic_path, feather_px, gains, mosaic_layers, mosaic
     pending = {it[4] for it in todo}
     done = {i for i, it in enumerate(items) if it[4] not in pending}
     where = {it[4]: i for i, it in enumerate(items)}
-    with tempfile.TemporaryDirectory(prefix=f".{Path(mosaic_path).name}.",
+    from ..io.atomic import temp_prefix
+    # named as this process's temporary for the mosaic (a killed run's is removed by the
+    # next run's atomic write of the mosaic)
+    with tempfile.TemporaryDirectory(prefix=temp_prefix(Path(mosaic_path).name),
                                      dir=Path(mosaic_path).parent) as tmpd:
         cb = None
         if lay is not None:
