@@ -127,6 +127,17 @@ def floor_rates(folder: Path, width: int, height: int):
     return remap_rate, write_rate
 
 
+def _steal():
+    """(steal, total) jiffies of /proc/stat (the CPU time a virtual machine's host took from
+    it), None where there is no such file."""
+    try:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return (v[7] if len(v) > 7 else 0), sum(v)
+
+
 def whole_vs_floor(folder: Path, a):
     """Part 2: the whole ortho (deflate) and its floor, ``--repeat`` times in turn; prints
     each run and the best of each; returns (grid, best seconds, pixels, best floor)."""
@@ -134,7 +145,9 @@ def whole_vs_floor(folder: Path, a):
     for k in range(a.repeat):
         import os
         load = os.getloadavg()[0]
+        cpu0, faults0, steal0 = os.times(), resource.getrusage(resource.RUSAGE_SELF), _steal()
         g2, dt = run_ortho(folder, a.size, a.res, folder / "o.tif")
+        cpu1, faults1, steal1 = os.times(), resource.getrusage(resource.RUSAGE_SELF), _steal()
         npx = g2.width * g2.height
         remap_rate, write_rate = floor_rates(folder, g2.width, g2.height)
         floor = 1.0 / (1.0 / remap_rate + 1.0 / write_rate)
@@ -143,6 +156,12 @@ def whole_vs_floor(folder: Path, a):
               f"{npx / dt / 1e6:.2f} M pixels/s; floor (cv2.remap {remap_rate / 1e6:.0f} M/s "
               f"+ uncompressed write {write_rate / 1e6:.0f} M/s) {floor / 1e6:.0f} M pixels/s;"
               f" ratio {floor / (npx / dt):.1f}x")
+        steal = ("" if steal0 is None else
+                 f", {100 * (steal1[0] - steal0[0]) / max(steal1[1] - steal0[1], 1):.0f} % of "
+                 "the machine's CPU time taken by its host")
+        print(f"  its CPU: user {cpu1.user - cpu0.user:.2f} s, system "
+              f"{cpu1.system - cpu0.system:.2f} s, {faults1.ru_minflt - faults0.ru_minflt} "
+              f"page faults{steal}")
     if a.repeat > 1:
         dt, floor = min(r[0] for r in runs), max(r[1] for r in runs)
         print(f"best of {a.repeat}: ortho {dt:.1f} s = {npx / dt / 1e6:.2f} M pixels/s, floor "

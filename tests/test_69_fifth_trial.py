@@ -14,7 +14,7 @@ import rasterio
 S = Path(__file__).resolve().parents[1] / "sample_data" / "ortho"
 
 
-def _job(tmp_path, scene, image, dem):
+def _job(tmp_path, scene, image, dem, resolution=4.0, tile_size=128):
     from sargeo.io import read_scene
     from sargeo.io.orientation_json import read_orientation
     from sargeo.io.raster import DemSpec
@@ -25,9 +25,9 @@ def _job(tmp_path, scene, image, dem):
     m = make_model(read_scene(scene), "rcd", read_orientation(S / "orientation.json"))
     spec = DemSpec((str(dem),))
     d = spec.read()
-    grid = block_grid([m], d, resolution=4.0)
-    return plan_block([m], [image], d, DemSource(spec), grid, OrthoOptions(tile_size=128),
-                      tmp_path / "o" / ".sargeo")
+    grid = block_grid([m], d, resolution=resolution)
+    return plan_block([m], [image], d, DemSource(spec), grid,
+                      OrthoOptions(tile_size=tile_size), tmp_path / "o" / ".sargeo")
 
 
 def _rule(path):

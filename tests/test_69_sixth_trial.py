@@ -10,25 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .test_69_fifth_trial import S
-
-
-def _job(tmp_path):
-    """The sample scene as a block job whose COGs are written from the tiles' blocks
-    (tiles of whole COG blocks)."""
-    from sargeo.io import read_scene
-    from sargeo.io.orientation_json import read_orientation
-    from sargeo.io.raster import DemSpec
-    from sargeo.ortho import OrthoOptions
-    from sargeo.production import DemSource, plan_block
-    from sargeo.production.plan import block_grid
-    from sargeo.sensors import make_model
-    m = make_model(read_scene(S / "scene.json"), "rcd", read_orientation(S / "orientation.json"))
-    spec = DemSpec((str(S / "dem.tif"),))
-    d = spec.read()
-    grid = block_grid([m], d, resolution=1.0)
-    return plan_block([m], [S / "image.tif"], d, DemSource(spec), grid,
-                      OrthoOptions(tile_size=512), tmp_path / "o" / ".sargeo")
+from .test_69_fifth_trial import S, _job
 
 
 def _dead_pid() -> int:
@@ -53,7 +35,9 @@ def test_a_killed_blocks_assembly_temporaries_are_removed_by_the_next_run(tmp_pa
         seen.append(Path(folder))
         init(self, layout, kinds, folder)
     monkeypatch.setattr(cog_direct.CogBuilder, "__init__", spy)
-    job = _job(tmp_path)
+    # tiles of whole COG blocks: the COGs are written from the tiles' blocks
+    job = _job(tmp_path, S / "scene.json", S / "image.tif", S / "dem.tif", resolution=1.0,
+               tile_size=512)
     out = tmp_path / "o"
     out.mkdir(parents=True, exist_ok=True)
     scene = f"{_safe(job.models[0].scene.id)}.tif"

@@ -111,23 +111,22 @@ def _threaded_tiles(job: OrthoJob, builder):
             res, _ = tile_values(job, k, t)
         return t, res, tile_record(k, t, res, t0)
 
-    pool = ThreadPoolExecutor(workers, thread_name_prefix="sargeo-tile")
     # BLAS single-threaded as well (the small products of the geometry): its own threads
     # beside the tile threads spin on the cores the tiles need
-    blas = threadpool_limits(limits=1, user_api="blas")
-    try:
-        tasks = iter(job.tasks())
-        ahead = deque(pool.submit(one, k, t) for k, t in islice(tasks, 2 * workers))
-        while ahead:
-            t, res, record = ahead.popleft().result()
-            nxt = next(tasks, None)
-            if nxt is not None:
-                ahead.append(pool.submit(one, *nxt))
-            builder.add(res.data, t.row0, t.col0)
-            yield record
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-        blas.restore_original_limits()
+    with threadpool_limits(limits=1, user_api="blas"):
+        pool = ThreadPoolExecutor(workers, thread_name_prefix="sargeo-tile")
+        try:
+            tasks = iter(job.tasks())
+            ahead = deque(pool.submit(one, k, t) for k, t in islice(tasks, 2 * workers))
+            while ahead:
+                t, res, record = ahead.popleft().result()
+                nxt = next(tasks, None)
+                if nxt is not None:
+                    ahead.append(pool.submit(one, *nxt))
+                builder.add(res.data, t.row0, t.col0)
+                yield record
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 def plan_single(model, raster_path, dem, dem_source, grid, options, work_dir) -> OrthoJob:
