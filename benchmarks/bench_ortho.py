@@ -5,7 +5,8 @@
 1. geometry: (line, column) per output pixel, in M pixels/s (pyproj + DEM + compiled Newton);
 2. the whole `orthorectify` of a size x size output (from a 0.31 m x 0.25 m airborne scene over
    a DEM), in M pixels/s, next to its floor: cv2.remap of the same number of pixels plus an
-   uncompressed GeoTIFF write of the same size;
+   uncompressed GeoTIFF write of the same size; with each run's CPU (user, system), page
+   faults and the share of the machine's CPU time its host took (a shared virtual machine);
 3. peak resident memory of an ortho of memory-size x memory-size output pixels over the same
    image (most of that grid is outside the image: nodata), run in a child process so that the
    measurement is its own;
