@@ -326,37 +326,62 @@ def overview_rows(src, src_row0, ylo, wy, ynear, xlo, wx, xnear, kinds, j0, out)
     ``src_row0``) that their footprints need; ``kinds`` per band: OVR_MEAN (mean of the
     values), OVR_DB (dB values averaged as linear power) or OVR_NEAREST."""
     nb_, rows, dw = out.shape
+    sw = src.shape[2]
+    # the three source columns of each destination pixel, inside the row (a column past
+    # the edge has weight 0 and is not counted)
+    xi = np.empty((dw, 3), np.int64)
+    for i in range(dw):
+        for k in range(3):
+            xi[i, k] = min(xlo[i] + k, sw - 1)
     for b in range(nb_):
         kind = kinds[b]
         for jj in range(rows):
             j = j0 + jj
-            for i in range(dw):
-                if kind == OVR_NEAREST:
-                    out[b, jj, i] = src[b, ynear[j] - src_row0, xnear[i]]
-                    continue
-                tot = 0.0
-                wt = 0.0
-                for ky in range(3):
-                    w1 = wy[j, ky]
-                    if w1 == 0.0:
-                        continue
-                    y = ylo[j] + ky - src_row0
-                    for kx in range(3):
-                        w2 = wx[i, kx]
-                        if w2 == 0.0:
+            o = out[b, jj]
+            if kind == OVR_NEAREST:
+                r = src[b, ynear[j] - src_row0]
+                for i in range(dw):
+                    o[i] = r[xnear[i]]
+            elif kind == OVR_MEAN:
+                # the sums of the OVR_DB loop below in the same order, a zero weight or a NaN
+                # adding exactly 0 (no branches in the loop over the pixels: 1.7x faster)
+                y0 = ylo[j] - src_row0
+                n_y = 3
+                while n_y > 0 and wy[j, n_y - 1] == 0.0:
+                    n_y -= 1
+                for i in range(dw):
+                    tot = 0.0
+                    wt = 0.0
+                    for ky in range(n_y):
+                        w1 = wy[j, ky]
+                        r = src[b, y0 + ky]
+                        for kx in range(3):
+                            w = w1 * wx[i, kx]
+                            v = np.float64(r[xi[i, kx]])
+                            ok = (v == v) & (w != 0.0)
+                            tot += w * v if ok else 0.0
+                            wt += w if ok else 0.0
+                    o[i] = tot / wt if wt > 0.0 else math.nan
+            else:
+                for i in range(dw):
+                    tot = 0.0
+                    wt = 0.0
+                    for ky in range(3):
+                        w1 = wy[j, ky]
+                        if w1 == 0.0:
                             continue
-                        v = src[b, y, xlo[i] + kx]
-                        if v == v:
-                            if kind == OVR_DB:
+                        y = ylo[j] + ky - src_row0
+                        for kx in range(3):
+                            w2 = wx[i, kx]
+                            if w2 == 0.0:
+                                continue
+                            v = src[b, y, xlo[i] + kx]
+                            if v == v:
                                 v = 10.0 ** (v / 10.0)
-                            w = w1 * w2
-                            tot += w * v
-                            wt += w
-                if wt > 0.0:
-                    m = tot / wt
-                    out[b, jj, i] = 10.0 * math.log10(m) if kind == OVR_DB else m
-                else:
-                    out[b, jj, i] = math.nan
+                                w = w1 * w2
+                                tot += w * v
+                                wt += w
+                    o[i] = 10.0 * math.log10(tot / wt) if wt > 0.0 else math.nan
 
 
 @nb.njit(cache=True, nogil=True)
