@@ -19,6 +19,9 @@ from .plan import SceneWindow
 
 log = logging.getLogger(__name__)
 
+#: the most bytes of tile results computed ahead of the COG builder (single-scene ortho)
+AHEAD_BYTES = 256 << 20
+
 
 def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, out_path,
                  resampling: str = "bilinear", layers=(), amplitude: bool = False,
@@ -104,6 +107,13 @@ def _threaded_tiles(job: OrthoJob, builder):
 
     from ..kernels import core_threads, serial_kernels
     workers = core_threads()
+    # tiles computed ahead of the one the builder takes next: a row of tiles more than the
+    # threads need, so that they go on while the builder folds a finished row of tiles into
+    # the overviews (up to 0.1 s per row, on this thread), within AHEAD_BYTES of results
+    size = job.options.tile_size
+    per_row = -(-job.grid.width // size)
+    tile_bytes = size * size * 4 * max(1, builder.layout.bands)
+    ahead_n = max(2 * workers, min(per_row + 2 * workers, AHEAD_BYTES // tile_bytes))
 
     def one(k, t):
         with serial_kernels():
@@ -117,7 +127,7 @@ def _threaded_tiles(job: OrthoJob, builder):
         pool = ThreadPoolExecutor(workers, thread_name_prefix="sargeo-tile")
         try:
             tasks = iter(job.tasks())
-            ahead = deque(pool.submit(one, k, t) for k, t in islice(tasks, 2 * workers))
+            ahead = deque(pool.submit(one, k, t) for k, t in islice(tasks, ahead_n))
             while ahead:
                 t, res, record = ahead.popleft().result()
                 nxt = next(tasks, None)
