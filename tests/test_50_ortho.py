@@ -275,6 +275,9 @@ def test_complex_input_stays_complex_or_becomes_amplitude(setup, tmp_path):
     production.orthorectify(model, slc, dem, grid, out)
     data, line, col = expected(model, out, crs, dem_tr)
     assert np.iscomplexobj(data)
+    with rasterio.open(out) as ds:          # the gaps are NaN and tagged so, as for real bands
+        assert ds.nodata is not None and np.isnan(ds.nodata)
+    assert np.isnan(data[0].real).any()
     inside = (line >= 0) & (line <= LINES - 1) & (col >= 0) & (col <= COLS - 1)
     assert np.abs(data[0].real[inside] - line[inside]).max() < 0.05
     assert np.abs(data[0].imag[inside] - col[inside]).max() < 0.05

@@ -79,8 +79,8 @@ def vrt_xml(width: int, height: int, crs_wkt: str, transform, dtype: str, descri
     for i, (b, d) in enumerate(zip(bands, descriptions), start=1):
         out.append(f'<VRTRasterBand dataType="{gtype}" band="{i}">')
         out.append(f"<Description>{escape(d)}</Description>")
-        if dtype == "float32":
-            out.append("<NoDataValue>nan</NoDataValue>")
+        # NaN nodata for complex bands too, as the README promises
+        out.append("<NoDataValue>nan</NoDataValue>")
         for path, r0, c0, rows, cols in tiles:
             out.append(f'<SimpleSource><SourceFilename relativeToVRT="0">'
                        f'{escape(str(Path(path).resolve()))}</SourceFilename>'
