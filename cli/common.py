@@ -532,8 +532,8 @@ def check_free_space(folder, needed_bytes: int, what: str):
     from sargeo.errors import InputError
     free = shutil.disk_usage(existing_folder(folder)).free
     if needed_bytes > free:
-        raise InputError(what, "size", f"an output that fits the {free / 1e9:.1f} GB free on "
-                         f"the disk of {folder}", got=f"about {needed_bytes / 1e9:.1f} GB")
+        raise InputError(what, "size", f"an output that fits the {size_text(free)} free on "
+                         f"the disk of {folder}", got=f"about {size_text(needed_bytes)}")
 
 
 class Progress:
@@ -720,3 +720,17 @@ def input_paths(args, scenes=()) -> list:
     if g and str(g).lower() not in ("egm96", "none"):  # a grid file
         out.append(("--geoid", g))
     return out
+
+
+def size_text(nbytes: float) -> str:
+    """A size in bytes as people read it: "3.2 GB", "0.4 GB", "41 MB", "12 kB"."""
+    for unit, scale, least in (("GB", 1e9, 1e8), ("MB", 1e6, 1e6), ("kB", 1e3, 1e3)):
+        if nbytes >= least:
+            v = nbytes / scale
+            return f"{v:.1f} {unit}" if v < 10 else f"{v:.0f} {unit}"
+    return f"{nbytes:.0f} bytes"
+
+
+def plural(n: int, word: str) -> str:
+    """ "1 scene", "2 scenes"."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"

@@ -36,7 +36,7 @@ import numpy as np
 from .common import (Progress, add_dem_args, add_model_args, check_distinct_paths,
                      check_free_space, check_orientation_covers, check_output_file,
                      check_writable_folder, dem_spec, finite_float, input_paths,
-                     load_orientation, load_scene, log,
+                     load_orientation, load_scene, log, plural,
                      non_negative_float, non_negative_int, positive_float, positive_int,
                      scene_files)
 
@@ -305,7 +305,7 @@ def _run(args, paths, options, mosaic_layers, remote) -> int:
         raise InputError("--resolution", "output size",
                          f"at most --max-pixels {args.max_pixels:.3g} pixels",
                          got=f"{grid.width} x {grid.height} = {npx:.3g} pixels "
-                             f"({_gb(npx, len(scenes))} GB of float32)")
+                             f"({_float32_size(npx, len(scenes))})")
     # the inputs are all good now: say which geometry each scene gets
     _log_orientations(scenes, orientation, args.orientation)
     tags = _tags(args, models)
@@ -367,8 +367,10 @@ def _log_orientations(scenes, orientation, source):
         log.info("%d of %d scenes (%s): %s", len(ids), len(scenes), shown, k)
 
 
-def _gb(npx, scenes):
-    return f"{npx * 4 / 1e9:.1f}" if scenes == 1 else f"{npx * 4 / 1e9:.1f} per band and scene"
+def _float32_size(npx, scenes):
+    from .common import size_text
+    size = size_text(npx * 4) + " of float32"
+    return size if scenes == 1 else size + " per band and scene"
 
 
 def _raster_of(scene, path, override):
@@ -429,7 +431,8 @@ def _grid(args, models, dem):
                              got=tuple(round(v, 6) for v in b))
         bounds = b
     box = bounds if bounds is not None else (fx.min(), fy.min(), fx.max(), fy.max())
-    if min(box[2] - box[0], box[3] - box[1]) < 2 * res:
+    # (less the rounding of the bounds' difference: bounds exactly two pixels wide pass)
+    if min(box[2] - box[0], box[3] - box[1]) < 2 * res * (1 - 1e-9):
         unit = "deg" if crs.is_geographic else "m"
         raise InputError("--resolution", "value", "pixels that fit at least twice across the "
                          f"output extent ({box[2] - box[0]:.6g} x {box[3] - box[1]:.6g} "
@@ -533,8 +536,9 @@ def _block(args, models, rasters, dem, grid, options, mosaic_layers, tags, remot
     if args.mosaic:
         need += 2 * estimated_bytes(grid.width, grid.height, 2, "float32")
     check_free_space(out_dir, need, str(out_dir))
-    log.info("%d scenes, %d tiles of %d x %d px (%.1f M pixels of scene windows)",
-             len(models), len(job.tasks()), options.tile_size, options.tile_size, scene_px / 1e6)
+    log.info("%s, %d tiles of %d x %d px (%.1f M pixels of scene windows)",
+             plural(len(models), "scene"), len(job.tasks()), options.tile_size,
+             options.tile_size, scene_px / 1e6)
     bar = Progress("ortho", "tiles")
     t_rate = {}
 

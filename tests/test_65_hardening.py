@@ -5,6 +5,7 @@ read and written as a user expects."""
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -102,6 +103,27 @@ def test_lon_lat_bounds_for_a_utm_grid_are_named(tmp_path, capsys):
                        "--bounds", "113.0", "34.4", "113.1", "34.5", "--bounds-crs",
                        "EPSG:4326")
     assert code == 0, err
+
+
+def test_bounds_exactly_two_pixels_wide_pass(tmp_path, capsys):
+    """A box two 0.31 m pixels wide whose difference of bounds rounds to 0.61999999999534 m
+    (the smallest output the command makes) is not refused as less than two pixels."""
+    code, _, err = run(capsys, *ORTHO, "--out", tmp_path / "two.tif", "--resolution", "0.31",
+                       "--bounds", "686573", "3811221", "686573.62", "3811221.62")
+    assert code == 0, err
+    with rasterio.open(tmp_path / "two.tif") as ds:
+        assert 2 <= ds.width <= 3 and 2 <= ds.height <= 3
+        assert np.isfinite(ds.read(1)).all()
+
+
+def test_a_grid_over_max_pixels_names_its_size_in_readable_units(tmp_path, capsys):
+    """The refusal of a grid above --max-pixels gives its size in MB when it is below 0.1 GB
+    (it said "0.0 GB")."""
+    code, _, err = run(capsys, *ORTHO, "--out", tmp_path / "x.tif", "--resolution", "0.5",
+                       "--max-pixels", "1000")
+    one_error(code, err, "--max-pixels 1e+03")
+    size = re.search(r"\(([0-9.]+) (kB|MB|GB) of float32\)", err)
+    assert size is not None and size.group(2) in ("kB", "MB"), err
 
 
 def test_a_large_box_around_a_small_footprint_is_not_missed(tmp_path, capsys):
