@@ -290,6 +290,41 @@ def test_complex_input_stays_complex_or_becomes_amplitude(setup, tmp_path):
     assert np.abs(a[ok] - np.hypot(line[ok], col[ok])).max() < 0.05
 
 
+@pytest.mark.parametrize("how", [["--multilook"], ["--resampling", "cubic", "--multilook"],
+                                 ["--resampling", "lanczos", "--multilook"]])
+def test_multilooked_amplitude_of_complex_input_averages_power(setup, tmp_path, how):
+    """Speckle: a constant amplitude A with an independent random phase per pixel, orthos of
+    1.5 m pixels (about 5 x 6 radar pixels each). Multilooked, the pixels are detected first
+    (|DN|^2 averaged and resampled as power): the amplitude is A at every output pixel and
+    its dB 20 log10 A, whatever the resampling; averaging I + jQ first and taking the
+    magnitude after (the old way) averages the phases away (about a fifth of A)."""
+    d, sc, crs, dem_tr = setup
+    amp = 40.0
+    phase = np.random.default_rng(5).uniform(0, 2 * np.pi, (LINES, COLS))
+    slc = tmp_path / "speckle.tif"
+    with rasterio.open(slc, "w", driver="GTiff", width=COLS, height=LINES, count=1,
+                       dtype="complex64", transform=from_origin(0, 0, 1, 1)) as ds:
+        ds.write((amp * np.exp(1j * phase))[None].astype(np.complex64))
+    model = sensors.SensorModel(sc, "rd")
+    dem = read_dem(d / "dem.tif")
+    grid = geocode.output_grid(model, dem, 1.5)
+    opts = dict(multilook="--multilook" in how,
+                resampling=how[how.index("--resampling") + 1] if "--resampling" in how
+                else "bilinear")
+    out_a, out_db = tmp_path / "a.tif", tmp_path / "db.tif"
+    production.orthorectify(model, slc, dem, grid, out_a, amplitude=True, **opts)
+    production.orthorectify(model, slc, dem, grid, out_db, db=True, **opts)
+    with rasterio.open(out_a) as ds:
+        a = ds.read(1)
+    with rasterio.open(out_db) as ds:
+        db = ds.read(1)
+    ok = np.isfinite(a)
+    assert ok.sum() > 0.5 * a.size
+    np.testing.assert_array_equal(ok, np.isfinite(db))
+    assert np.abs(a[ok] / amp - 1).max() < 1e-5
+    assert np.abs(db[ok] - 20 * np.log10(amp)).max() < 1e-4
+
+
 def test_layover_and_shadow_mask_around_a_ridge(tmp_path):
     """An east-west ridge 60 m high on flat ground, seen from the north (an east-flying,
     right-looking scene): shadow lies south of it, layover on and north of it, nothing far

@@ -10,6 +10,7 @@ import numpy as np
 from ..geocode.grid import OutputGrid, Tile
 from ..geocode.terrain import ellipsoid_incidence_cos
 from ..geocode.tile import geocode_tile, geocode_tile_fast
+from ..io.image import is_complex_dtype
 from ..io.raster import Dem
 from ..sensors import SensorModel
 from .options import OrthoOptions
@@ -107,6 +108,20 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
         else:
             def power(r, c):
                 return cal.factor(base, r, c)
+    # complex DN asked for as an amplitude or in dB with --multilook: detected before the
+    # looks are averaged (|DN|^2 averaged and resampled as power, incoherently; then its
+    # square root, or its dB). Averaging I + jQ first and taking the magnitude after
+    # averages the speckle's random phases away (a fifth of the amplitude). Without
+    # --multilook I + jQ are interpolated and then detected: the band-limited complex signal
+    # interpolates as it was sampled (a point target keeps its peak and position; its power,
+    # of twice the bandwidth, would not)
+    detect = (q == "dn" and options.multilook and (options.amplitude or options.db)
+              and is_complex_dtype(src.dtypes[0]))
+    if detect:
+        unit = np.ones((1, 1), np.float32)
+
+        def power(r, c):
+            return unit
     noise = None
     if options.noise_removal:
         from ..radiometry import require_noise
@@ -124,9 +139,11 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
         if q == "gamma0-rtc":
             with np.errstate(divide="ignore", invalid="ignore"):
                 img = np.where(area[None] > 0, img / area[None], np.nan)
+    if detect and not options.db:
+        img = np.sqrt(np.maximum(img, 0.0))     # cubic and lanczos may overshoot below 0
     if options.db:
         from ..radiometry import to_db
-        img = to_db(img if q != "dn" else np.abs(img) ** 2)
+        img = to_db(img if q != "dn" or detect else np.abs(img) ** 2)
     img = img.astype(np.float32 if layout.dtype == "float32" else np.complex64, copy=False)
     extra = []
     if "lut" in options.layers:
