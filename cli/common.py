@@ -86,7 +86,8 @@ def scene_files(items):
             found += sorted(p for p in path.glob("*.zip") if _is_safe(p))
             skipped = sorted(p for p in listed if p not in found)
             if skipped and found:
-                log.info("%s: %d files that are not scenes skipped: %s", path, len(skipped),
+                log.info("%s: %s that %s not scenes skipped: %s", path,
+                         plural(len(skipped), "file"), "is" if len(skipped) == 1 else "are",
                          _listing(skipped))
             if not found:
                 from sargeo.errors import InputError
@@ -723,8 +724,9 @@ def input_paths(args, scenes=()) -> list:
 
 
 def size_text(nbytes: float) -> str:
-    """A size in bytes as people read it: "3.2 GB", "0.4 GB", "41 MB", "12 kB"."""
-    for unit, scale, least in (("GB", 1e9, 1e8), ("MB", 1e6, 1e6), ("kB", 1e3, 1e3)):
+    """A size in bytes as people read it: "3.2 GB", "0.4 GB", "41 MB", "12 kB", "875 TB"."""
+    for unit, scale, least in (("PB", 1e15, 1e15), ("TB", 1e12, 1e12), ("GB", 1e9, 1e8),
+                               ("MB", 1e6, 1e6), ("kB", 1e3, 1e3)):
         if nbytes >= least:
             v = nbytes / scale
             return f"{v:.1f} {unit}" if v < 10 else f"{v:.0f} {unit}"

@@ -428,7 +428,7 @@ def _grid(args, models, dem):
             raise InputError("--bounds", "extent", f"a box that overlaps the footprint "
                              f"({foot[0]:.{d}f} {foot[1]:.{d}f} {foot[2]:.{d}f} "
                              f"{foot[3]:.{d}f} in {crs.name})",
-                             got=tuple(round(v, 6) for v in b))
+                             got=tuple(round(float(v), 6) for v in b))
         bounds = b
     box = bounds if bounds is not None else (fx.min(), fy.min(), fx.max(), fy.max())
     # (less the rounding of the bounds' difference: bounds exactly two pixels wide pass)
@@ -563,10 +563,11 @@ def _block(args, models, rasters, dem, grid, options, mosaic_layers, tags, remot
                             mosaic_tags=dict(tags, SARGEO_SCENE="mosaic"),
                             resume=args.resume, keep_tiles=args.keep_tiles, progress=progress)
     bar.close()
-    log.info("%d tiles computed (%d kept from an earlier run), %d data pixels; %d scene "
-             "orthos in %s%s; %.1f s", res.tiles_computed, res.tiles_skipped, res.data_pixels,
-             len(res.scene_paths), out_dir, f", mosaic {res.mosaic_path}" if res.mosaic_path
-             else "", res.seconds.get("total", 0.0))
+    log.info("%d tiles computed (%d kept from an earlier run), %d data pixels; %s in %s%s; "
+             "%.1f s", res.tiles_computed, res.tiles_skipped, res.data_pixels,
+             plural(len(res.scene_paths), "scene ortho"), out_dir,
+             f", mosaic {res.mosaic_path}" if res.mosaic_path else "",
+             res.seconds.get("total", 0.0))
     log.info("stage seconds: %s", ", ".join(f"{k} {v:.1f}" for k, v in res.seconds.items()))
     if args.quicklook and res.mosaic_path:
         quicklook(res.mosaic_path, args.quicklook)

@@ -278,6 +278,9 @@ def test_complex_input_stays_complex_or_becomes_amplitude(setup, tmp_path):
     with rasterio.open(out) as ds:          # the gaps are NaN and tagged so, as for real bands
         assert ds.nodata is not None and np.isnan(ds.nodata)
     assert np.isnan(data[0].real).any()
+    # nodata is NaN in both parts (nan+0j looked like a value to code that tests the
+    # imaginary part or takes a magnitude)
+    np.testing.assert_array_equal(np.isnan(data[0].real), np.isnan(data[0].imag))
     inside = (line >= 0) & (line <= LINES - 1) & (col >= 0) & (col <= COLS - 1)
     assert np.abs(data[0].real[inside] - line[inside]).max() < 0.05
     assert np.abs(data[0].imag[inside] - col[inside]).max() < 0.05

@@ -88,7 +88,9 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
     shape = line.shape
     complex_src = is_complex_dtype(src.dtypes[0])
     out_dtype = np.complex64 if complex_src and not amplitude and power is None else np.float32
-    out = np.full((len(bands),) + shape, np.nan, dtype=out_dtype)
+    # nodata: NaN, in both parts of a complex value
+    nodata = complex(np.nan, np.nan) if out_dtype == np.complex64 else np.nan
+    out = np.full((len(bands),) + shape, nodata, dtype=out_dtype)
     if not valid.any():
         return out
     from .. import ortho_kernels
@@ -154,7 +156,7 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
                             dst=out[b], borderMode=cv2.BORDER_REPLICATE)
         if not np.shares_memory(res, out[b]):
             out[b] = res
-        np.copyto(out[b], np.nan, where=invalid)
+        np.copyto(out[b], nodata, where=invalid)
     return out
 
 
