@@ -173,16 +173,21 @@ def _lost_interrupt() -> bool:
     return interrupted() or any(isinstance(e, KeyboardInterrupt) for e in _UNRAISED)
 
 
+def _block_sigint() -> None:
+    """Ctrl-C ignored from here on (the process is about to exit with its status)."""
+    import signal
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    except (ValueError, OSError, AttributeError):   # not the main thread, no pthreads
+        pass
+
+
 def _interrupted(process: bool) -> int:
     """``sargeo: interrupted``, exit 130. As the process's entry point, a further SIGINT (a
     second Ctrl-C while Python shuts down) is blocked, so that the exit status stays 130."""
     if process:
-        import signal
-        try:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        except (ValueError, OSError, AttributeError):   # not the main thread, no pthreads
-            pass
+        _block_sigint()
     print("sargeo: interrupted", file=sys.stderr)
     return 130
 
@@ -209,7 +214,12 @@ def main(argv=None) -> int:
     try:
         if process:
             _install_sigint_handler()
-        return _main(argv)
+        code = _main(argv)
+        if process:
+            # the command is done (its outputs written): a Ctrl-C while Python shuts down
+            # (joining threads, closing a cluster) no longer kills it without a word
+            _block_sigint()
+        return code
     except KeyboardInterrupt:       # before or after the command's own handling
         return _interrupted(process)
 

@@ -247,6 +247,31 @@ def test_simulate_refuses_a_used_folder_and_overwrite_replaces_it(tmp_path, caps
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
+def test_a_ctrl_c_after_the_output_is_written_does_not_kill_the_command(tmp_path):
+    """SIGINT sent the moment the ortho says its output is written: the command is done, so
+    it exits 0 with the file (or, if the signal beat its return, 130 with one line); it was
+    killed by the signal while Python shut down (exit -2, no word), a new user found."""
+    out = tmp_path / "o.tif"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    p = subprocess.Popen([sys.executable, "-m", "sargeo_cli.main", *map(str, ORTHO), "--out",
+                          str(out), "--resolution", "2"], stderr=subprocess.PIPE, env=env,
+                         text=True)
+    err = []
+    for line in p.stderr:
+        err.append(line)
+        if "written to" in line:
+            p.send_signal(signal.SIGINT)
+            break
+    err += p.stderr.readlines()
+    p.wait(timeout=120)
+    text = "".join(err)
+    assert p.returncode in (0, 130), (p.returncode, text[-2000:])
+    if p.returncode == 130:
+        assert text.strip().splitlines()[-1] == "sargeo: interrupted", text[-2000:]
+    else:
+        assert out.exists() and "Traceback" not in text
+
+
 def test_an_interrupted_simulate_leaves_no_block(tmp_path):
     """Ctrl-C while the block is being written (images rendered into the temporary folder):
     no DIR, and the temporary folder is gone.
