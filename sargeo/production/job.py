@@ -208,6 +208,13 @@ def compute_tile(job: OrthoJob, scene_index: int, tile: Tile) -> dict:
     t0 = time.perf_counter()
     with source_reads():
         res, layout = tile_values(job, scene_index, tile)
+    write_tile_file(job, scene_index, tile, res, layout)
+    return tile_record(scene_index, tile, res, t0)
+
+
+def write_tile_file(job: OrthoJob, scene_index: int, tile: Tile, res, layout) -> None:
+    """The tile file of a computed (scene, block tile), written atomically: the scene COG's
+    blocks and the raw values, or a GeoTIFF of the values (and the mosaic score)."""
     data = res.data
     if res.score is not None:
         data = np.concatenate([data, res.score[None].astype(data.dtype)])
@@ -222,7 +229,6 @@ def compute_tile(job: OrthoJob, scene_index: int, tile: Tile) -> dict:
     else:
         from ..io.cog import write_tile
         write_tile(job.tile_path(scene_index, tile), data, tags)
-    return tile_record(scene_index, tile, res, t0)
 
 
 def scene_layout(job: OrthoJob, scene_index: int):

@@ -13,8 +13,8 @@ from ..io.raster import Dem
 from ..ortho.options import OrthoOptions, OrthoSummary
 from ..sensors import SensorModel
 from .block import plan_block
-from .job import (DemSource, OrthoJob, assemble_scene, cog_layout, compute_tile,
-                  overview_kinds, scene_layout, tile_record, tile_values)
+from .job import (DemSource, OrthoJob, assemble_scene, cog_layout, overview_kinds,
+                  scene_layout, tile_record, tile_values, write_tile_file)
 from .plan import SceneWindow
 
 log = logging.getLogger(__name__)
@@ -74,7 +74,7 @@ def single_scene_ortho(model, raster_path, dem, grid: OutputGrid, out_path,
             if builder is not None:
                 records = _threaded_tiles(job, builder)
             else:
-                records = (compute_tile(job, k, t) for k, t in job.tasks())
+                records = _threaded_tile_files(job)
             for r in records:
                 done += 1
                 data_px += r["data_pixels"]
@@ -99,13 +99,7 @@ def _threaded_tiles(job: OrthoJob, builder):
     """The records of the job's tiles, computed by one thread per core (each tile's kernels
     serial: the tiles are the parallel work; the GIL is free in the kernels, OpenCV, GDAL
     and PROJ) and given to ``builder`` in the job's order, the order the COG needs."""
-    from collections import deque
-    from concurrent.futures import ThreadPoolExecutor
-    from itertools import islice
-
-    from threadpoolctl import threadpool_limits
-
-    from ..kernels import core_threads, serial_kernels
+    from ..kernels import core_threads
     workers = core_threads()
     # tiles computed ahead of the one the builder takes next: a row of tiles more than the
     # threads need, so that they go on while the builder folds a finished row of tiles into
@@ -113,13 +107,50 @@ def _threaded_tiles(job: OrthoJob, builder):
     size = job.options.tile_size
     per_row = -(-job.grid.width // size)
     tile_bytes = size * size * 4 * max(1, builder.layout.bands)
-    ahead_n = max(2 * workers, min(per_row + 2 * workers, AHEAD_BYTES // tile_bytes))
+    ahead = max(2 * workers, min(per_row + 2 * workers, AHEAD_BYTES // tile_bytes))
 
     def one(k, t):
-        with serial_kernels():
-            t0 = time.perf_counter()
-            res, _ = tile_values(job, k, t)
+        t0 = time.perf_counter()
+        res, _ = tile_values(job, k, t)
         return t, res, tile_record(k, t, res, t0)
+
+    for t, res, record in _in_tile_threads(job, one, workers, ahead):
+        builder.add(res.data, t.row0, t.col0)
+        yield record
+
+
+def _threaded_tile_files(job: OrthoJob):
+    """The records of the job's tiles, each computed and written as a tile file by one thread
+    per core, for the outputs the COG builder does not take (complex values; a tile size that
+    is not a multiple of the COG block), which the COG driver then copies."""
+    from ..kernels import core_threads
+    workers = core_threads()
+
+    def one(k, t):
+        t0 = time.perf_counter()
+        res, layout = tile_values(job, k, t)
+        write_tile_file(job, k, t, res, layout)
+        return tile_record(k, t, res, t0)
+
+    yield from _in_tile_threads(job, one, workers, 2 * workers)
+
+
+def _in_tile_threads(job: OrthoJob, one, workers: int, ahead: int):
+    """``one(scene index, tile)`` of every task of the job, in the job's order, computed by
+    ``workers`` threads at most ``ahead`` tasks ahead of the one taken (each tile's kernels
+    serial, BLAS single-threaded: the tiles are the parallel work; the GIL is free in the
+    kernels, OpenCV, GDAL and PROJ)."""
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
+    from itertools import islice
+
+    from threadpoolctl import threadpool_limits
+
+    from ..kernels import serial_kernels
+
+    def serial(k, t):
+        with serial_kernels():
+            return one(k, t)
 
     # BLAS single-threaded as well (the small products of the geometry): its own threads
     # beside the tile threads spin on the cores the tiles need
@@ -127,14 +158,13 @@ def _threaded_tiles(job: OrthoJob, builder):
         pool = ThreadPoolExecutor(workers, thread_name_prefix="sargeo-tile")
         try:
             tasks = iter(job.tasks())
-            ahead = deque(pool.submit(one, k, t) for k, t in islice(tasks, ahead_n))
-            while ahead:
-                t, res, record = ahead.popleft().result()
+            queue = deque(pool.submit(serial, k, t) for k, t in islice(tasks, ahead))
+            while queue:
+                out = queue.popleft().result()
                 nxt = next(tasks, None)
                 if nxt is not None:
-                    ahead.append(pool.submit(one, *nxt))
-                builder.add(res.data, t.row0, t.col0)
-                yield record
+                    queue.append(pool.submit(serial, *nxt))
+                yield out
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
 
