@@ -326,6 +326,22 @@ def test_multilooked_amplitude_of_complex_input_averages_power(setup, tmp_path, 
     np.testing.assert_array_equal(ok, np.isfinite(db))
     assert np.abs(a[ok] / amp - 1).max() < 1e-5
     assert np.abs(db[ok] - 20 * np.log10(amp)).max() < 1e-4
+    # bright scatterers (1 % of the pixels 300 times brighter): cubic and lanczos overshoot
+    # the power below 0 beside them, where the bilinear value is taken instead: no holes in
+    # the dB ortho, no zero amplitude
+    bright = np.where(np.random.default_rng(6).random((LINES, COLS)) < 0.01, 300.0, 1.0)
+    with rasterio.open(slc, "w", driver="GTiff", width=COLS, height=LINES, count=1,
+                       dtype="complex64", transform=from_origin(0, 0, 1, 1)) as ds:
+        ds.write((bright * np.exp(1j * phase))[None].astype(np.complex64))
+    production.orthorectify(model, slc, dem, grid, out_a, amplitude=True, **opts)
+    production.orthorectify(model, slc, dem, grid, out_db, db=True, **opts)
+    with rasterio.open(out_a) as ds:
+        a = ds.read(1)
+    with rasterio.open(out_db) as ds:
+        db = ds.read(1)
+    np.testing.assert_array_equal(np.isfinite(a), ok)
+    np.testing.assert_array_equal(np.isfinite(db), ok)
+    assert a[ok].min() > 0
 
 
 def test_layover_and_shadow_mask_around_a_ridge(tmp_path):

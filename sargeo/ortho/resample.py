@@ -152,8 +152,16 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
             res = np.abs(res) if amplitude else res
         else:
             # straight into the output band
-            res = cv2.remap(np.ascontiguousarray(arr, dtype=np.float32), map_x, map_y, interp,
-                            dst=out[b], borderMode=cv2.BORDER_REPLICATE)
+            arr = np.ascontiguousarray(arr, dtype=np.float32)
+            res = cv2.remap(arr, map_x, map_y, interp, dst=out[b],
+                            borderMode=cv2.BORDER_REPLICATE)
+            if power is not None and noise is None and interp not in (0, 1):
+                # cubic and lanczos overshoot a power image below 0 beside bright pixels
+                # (no power is negative without noise removal): bilinear there instead
+                neg = res < 0
+                if neg.any():
+                    res[neg] = cv2.remap(arr, map_x, map_y, cv2.INTER_LINEAR,
+                                         borderMode=cv2.BORDER_REPLICATE)[neg]
         if not np.shares_memory(res, out[b]):
             out[b] = res
         np.copyto(out[b], nodata, where=invalid)
