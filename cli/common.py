@@ -736,3 +736,18 @@ def size_text(nbytes: float) -> str:
 def plural(n: int, word: str) -> str:
     """ "1 scene", "2 scenes"."""
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def outputs_committed() -> None:
+    """The command's outputs are written: from here on a Ctrl-C is ignored (when sargeo runs
+    as the process: a call of ``main`` from Python keeps its caller's SIGINT), so that the
+    command ends as it finished, exit 0, not "interrupted" with its outputs in place."""
+    import signal
+    import threading
+
+    from .main import _block_sigint
+    # the handler main() installs (of the module run as __main__, or imported: compared by
+    # its mark, not its identity)
+    if threading.current_thread() is threading.main_thread() and \
+            getattr(signal.getsignal(signal.SIGINT), "sargeo_command", False):
+        _block_sigint()

@@ -200,6 +200,9 @@ def _on_sigint(signum, frame):
     raise KeyboardInterrupt
 
 
+_on_sigint.sargeo_command = True       # what outputs_committed() looks for
+
+
 def _install_sigint_handler() -> None:
     import signal
     try:

@@ -36,7 +36,7 @@ import numpy as np
 from .common import (Progress, add_dem_args, add_model_args, check_distinct_paths,
                      check_free_space, check_orientation_covers, check_output_file,
                      check_writable_folder, dem_spec, finite_float, input_paths,
-                     load_orientation, load_scene, log, plural,
+                     load_orientation, load_scene, log, outputs_committed, plural,
                      non_negative_float, non_negative_int, positive_float, positive_int,
                      scene_files)
 
@@ -511,6 +511,7 @@ def _single(args, model, raster, dem, grid, options, tags) -> int:
     summary = single_scene_ortho(model, raster, dem, grid, args.out, options,
                                  dict(tags, SARGEO_SCENE=model.scene.id), bar)
     bar.close()
+    outputs_committed()        # (a quicklook, a second's work, is then made in any case)
     if summary.data_pixels == 0:
         Path(args.out).unlink(missing_ok=True)       # an all-nodata ortho is no result
         log.error("no output pixel has data (the image does not cover the grid): nothing "
@@ -563,6 +564,7 @@ def _block(args, models, rasters, dem, grid, options, mosaic_layers, tags, remot
                             mosaic_tags=dict(tags, SARGEO_SCENE="mosaic"),
                             resume=args.resume, keep_tiles=args.keep_tiles, progress=progress)
     bar.close()
+    outputs_committed()        # (a quicklook, a second's work, is then made in any case)
     log.info("%d tiles computed (%d kept from an earlier run), %d data pixels; %s in %s%s; "
              "%.1f s", res.tiles_computed, res.tiles_skipped, res.data_pixels,
              plural(len(res.scene_paths), "scene ortho"), out_dir,

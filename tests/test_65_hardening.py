@@ -247,29 +247,33 @@ def test_simulate_refuses_a_used_folder_and_overwrite_replaces_it(tmp_path, caps
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
-def test_a_ctrl_c_after_the_output_is_written_does_not_kill_the_command(tmp_path):
-    """SIGINT sent the moment the ortho says its output is written: the command is done, so
-    it exits 0 with the file (or, if the signal beat its return, 130 with one line); it was
-    killed by the signal while Python shut down (exit -2, no word), a new user found."""
-    out = tmp_path / "o.tif"
+@pytest.mark.parametrize("block", [False, True])
+def test_a_ctrl_c_after_the_output_is_written_does_not_kill_the_command(tmp_path, block):
+    """SIGINT sent the moment the ortho says its output is written (single scene: "written
+    to"; block: its summary line): the command is done, so it exits 0 with its output. It
+    was killed by the signal while Python shut down (exit -2, no word), or said
+    "interrupted" with the finished output in place (new users' trials)."""
+    out = tmp_path / ("blk" if block else "o.tif")
+    where = ["--out-dir", str(out)] if block else ["--out", str(out)]
+    line = "scene ortho in" if block else "written to"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    p = subprocess.Popen([sys.executable, "-m", "sargeo_cli.main", *map(str, ORTHO), "--out",
-                          str(out), "--resolution", "2"], stderr=subprocess.PIPE, env=env,
-                         text=True)
-    err = []
-    for line in p.stderr:
-        err.append(line)
-        if "written to" in line:
-            p.send_signal(signal.SIGINT)
-            break
-    err += p.stderr.readlines()
-    p.wait(timeout=120)
-    text = "".join(err)
-    assert p.returncode in (0, 130), (p.returncode, text[-2000:])
-    if p.returncode == 130:
-        assert text.strip().splitlines()[-1] == "sargeo: interrupted", text[-2000:]
-    else:
-        assert out.exists() and "Traceback" not in text
+    for attempt in range(3):
+        p = subprocess.Popen([sys.executable, "-m", "sargeo_cli.main", *map(str, ORTHO),
+                              *where, "--resolution", "2"], stderr=subprocess.PIPE, env=env,
+                             text=True)
+        err = []
+        for text in p.stderr:
+            err.append(text)
+            if line in text:
+                p.send_signal(signal.SIGINT)
+                break
+        err += p.stderr.readlines()
+        p.wait(timeout=300)
+        text = "".join(err)
+        assert p.returncode == 0, (attempt, p.returncode, text[-2000:])
+        assert "Traceback" not in text and "interrupted" not in text, text[-2000:]
+        assert (out / "S-01.tif").exists() if block else out.exists()
+        shutil.rmtree(out) if block else out.unlink()
 
 
 def test_an_interrupted_simulate_leaves_no_block(tmp_path):
