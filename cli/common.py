@@ -745,9 +745,18 @@ def outputs_committed() -> None:
     import signal
     import threading
 
-    from .main import _block_sigint
     # the handler main() installs (of the module run as __main__, or imported: compared by
     # its mark, not its identity)
     if threading.current_thread() is threading.main_thread() and \
             getattr(signal.getsignal(signal.SIGINT), "sargeo_command", False):
-        _block_sigint()
+        block_sigint()
+
+
+def block_sigint() -> None:
+    """Ctrl-C ignored from here on (the process is about to exit with its status)."""
+    import signal
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    except (ValueError, OSError, AttributeError):   # not the main thread, no pthreads
+        pass

@@ -173,21 +173,12 @@ def _lost_interrupt() -> bool:
     return interrupted() or any(isinstance(e, KeyboardInterrupt) for e in _UNRAISED)
 
 
-def _block_sigint() -> None:
-    """Ctrl-C ignored from here on (the process is about to exit with its status)."""
-    import signal
-    try:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    except (ValueError, OSError, AttributeError):   # not the main thread, no pthreads
-        pass
-
-
 def _interrupted(process: bool) -> int:
     """``sargeo: interrupted``, exit 130. As the process's entry point, a further SIGINT (a
     second Ctrl-C while Python shuts down) is blocked, so that the exit status stays 130."""
     if process:
-        _block_sigint()
+        from .common import block_sigint
+        block_sigint()
     print("sargeo: interrupted", file=sys.stderr)
     return 130
 
@@ -221,7 +212,8 @@ def main(argv=None) -> int:
         if process:
             # the command is done (its outputs written): a Ctrl-C while Python shuts down
             # (joining threads, closing a cluster) no longer kills it without a word
-            _block_sigint()
+            from .common import block_sigint
+            block_sigint()
         return code
     except KeyboardInterrupt:       # before or after the command's own handling
         return _interrupted(process)
