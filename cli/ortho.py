@@ -38,7 +38,7 @@ from .common import (Progress, add_dem_args, add_model_args, check_distinct_path
                      check_writable_folder, dem_spec, finite_float, input_paths,
                      load_orientation, load_scene, log, outputs_committed, plural,
                      non_negative_float, non_negative_int, positive_float, positive_int,
-                     scene_files)
+                     scene_files, size_text)
 
 
 def add_arguments(p):
@@ -368,7 +368,6 @@ def _log_orientations(scenes, orientation, source):
 
 
 def _float32_size(npx, scenes):
-    from .common import size_text
     size = size_text(npx * 4) + " of float32"
     return size if scenes == 1 else size + " per band and scene"
 

@@ -293,9 +293,8 @@ def test_complex_input_stays_complex_or_becomes_amplitude(setup, tmp_path):
     assert np.abs(a[ok] - np.hypot(line[ok], col[ok])).max() < 0.05
 
 
-@pytest.mark.parametrize("how", [["--multilook"], ["--resampling", "cubic", "--multilook"],
-                                 ["--resampling", "lanczos", "--multilook"]])
-def test_multilooked_amplitude_of_complex_input_averages_power(setup, tmp_path, how):
+@pytest.mark.parametrize("resampling", ["bilinear", "cubic", "lanczos"])
+def test_multilooked_amplitude_of_complex_input_averages_power(setup, tmp_path, resampling):
     """Speckle: a constant amplitude A with an independent random phase per pixel, orthos of
     1.5 m pixels (about 5 x 6 radar pixels each). Multilooked, the pixels are detected first
     (|DN|^2 averaged and resampled as power): the amplitude is A at every output pixel and
@@ -304,23 +303,25 @@ def test_multilooked_amplitude_of_complex_input_averages_power(setup, tmp_path, 
     d, sc, crs, dem_tr = setup
     amp = 40.0
     phase = np.random.default_rng(5).uniform(0, 2 * np.pi, (LINES, COLS))
-    slc = tmp_path / "speckle.tif"
-    with rasterio.open(slc, "w", driver="GTiff", width=COLS, height=LINES, count=1,
-                       dtype="complex64", transform=from_origin(0, 0, 1, 1)) as ds:
-        ds.write((amp * np.exp(1j * phase))[None].astype(np.complex64))
     model = sensors.SensorModel(sc, "rd")
     dem = read_dem(d / "dem.tif")
     grid = geocode.output_grid(model, dem, 1.5)
-    opts = dict(multilook="--multilook" in how,
-                resampling=how[how.index("--resampling") + 1] if "--resampling" in how
-                else "bilinear")
-    out_a, out_db = tmp_path / "a.tif", tmp_path / "db.tif"
-    production.orthorectify(model, slc, dem, grid, out_a, amplitude=True, **opts)
-    production.orthorectify(model, slc, dem, grid, out_db, db=True, **opts)
-    with rasterio.open(out_a) as ds:
-        a = ds.read(1)
-    with rasterio.open(out_db) as ds:
-        db = ds.read(1)
+
+    def amplitude_and_db(amplitude):
+        """The multilooked amplitude and dB orthos of an SLC of ``amplitude`` x e^(i phase)."""
+        slc = tmp_path / "speckle.tif"
+        with rasterio.open(slc, "w", driver="GTiff", width=COLS, height=LINES, count=1,
+                           dtype="complex64", transform=from_origin(0, 0, 1, 1)) as ds:
+            ds.write((amplitude * np.exp(1j * phase))[None].astype(np.complex64))
+        out = []
+        for name, kind in (("a.tif", dict(amplitude=True)), ("db.tif", dict(db=True))):
+            production.orthorectify(model, slc, dem, grid, tmp_path / name, multilook=True,
+                                    resampling=resampling, **kind)
+            with rasterio.open(tmp_path / name) as ds:
+                out.append(ds.read(1))
+        return out
+
+    a, db = amplitude_and_db(amp)
     ok = np.isfinite(a)
     assert ok.sum() > 0.5 * a.size
     np.testing.assert_array_equal(ok, np.isfinite(db))
@@ -329,16 +330,8 @@ def test_multilooked_amplitude_of_complex_input_averages_power(setup, tmp_path, 
     # bright scatterers (1 % of the pixels 300 times brighter): cubic and lanczos overshoot
     # the power below 0 beside them, where the bilinear value is taken instead: no holes in
     # the dB ortho, no zero amplitude
-    bright = np.where(np.random.default_rng(6).random((LINES, COLS)) < 0.01, 300.0, 1.0)
-    with rasterio.open(slc, "w", driver="GTiff", width=COLS, height=LINES, count=1,
-                       dtype="complex64", transform=from_origin(0, 0, 1, 1)) as ds:
-        ds.write((bright * np.exp(1j * phase))[None].astype(np.complex64))
-    production.orthorectify(model, slc, dem, grid, out_a, amplitude=True, **opts)
-    production.orthorectify(model, slc, dem, grid, out_db, db=True, **opts)
-    with rasterio.open(out_a) as ds:
-        a = ds.read(1)
-    with rasterio.open(out_db) as ds:
-        db = ds.read(1)
+    a, db = amplitude_and_db(
+        np.where(np.random.default_rng(6).random((LINES, COLS)) < 0.01, 300.0, 1.0))
     np.testing.assert_array_equal(np.isfinite(a), ok)
     np.testing.assert_array_equal(np.isfinite(db), ok)
     assert a[ok].min() > 0

@@ -273,7 +273,10 @@ def test_a_ctrl_c_after_the_output_is_written_does_not_kill_the_command(tmp_path
         assert p.returncode == 0, (attempt, p.returncode, text[-2000:])
         assert "Traceback" not in text and "interrupted" not in text, text[-2000:]
         assert (out / "S-01.tif").exists() if block else out.exists()
-        shutil.rmtree(out) if block else out.unlink()
+        if block:
+            shutil.rmtree(out)
+        else:
+            out.unlink()
 
 
 def test_an_interrupted_simulate_leaves_no_block(tmp_path):

@@ -155,7 +155,8 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
             arr = np.ascontiguousarray(arr, dtype=np.float32)
             res = cv2.remap(arr, map_x, map_y, interp, dst=out[b],
                             borderMode=cv2.BORDER_REPLICATE)
-            if power is not None and noise is None and interp not in (0, 1):
+            if power is not None and noise is None and interp not in (cv2.INTER_NEAREST,
+                                                                      cv2.INTER_LINEAR):
                 # cubic and lanczos overshoot a power image below 0 beside bright pixels
                 # (no power is negative without noise removal): bilinear there instead
                 neg = res < 0

@@ -140,7 +140,7 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
             with np.errstate(divide="ignore", invalid="ignore"):
                 img = np.where(area[None] > 0, img / area[None], np.nan)
     if detect and not options.db:
-        img = np.sqrt(np.maximum(img, 0.0))     # cubic and lanczos may overshoot below 0
+        img = np.sqrt(np.maximum(img, 0.0))     # (negative power only with noise removal)
     if options.db:
         from ..radiometry import to_db
         img = to_db(img if q != "dn" or detect else np.abs(img) ** 2)
