@@ -187,8 +187,34 @@ def test_own_deflate_blocks_hold_gdals_predicted_bytes(bands, interleave):
         assert zlib.decompress(m) == zlib.decompress(r)   # same predictor bytes, block order
 
 
-@pytest.mark.parametrize("interleave", ["pixel", "band"])
-def test_cog_built_from_tiles_in_memory_equals_the_one_from_tile_files(tmp_path, interleave):
+def _structure(path):
+    """Each IFD's tags but the block offsets and byte counts, and every block's bytes
+    uncompressed, in file order."""
+    import zlib
+    out = []
+    with open(path, "rb") as f:
+        for ifd in tiff.read_ifds(path):
+            off, cnt = tiff.tile_index(ifd)
+            blocks = []
+            for o, c in zip(off, cnt):
+                f.seek(int(o))
+                blocks.append(zlib.decompress(f.read(int(c))))
+            tags = {k: v.values() for k, v in ifd.items()
+                    if k not in (tiff.TILE_OFFSETS, tiff.TILE_BYTE_COUNTS)}
+            out.append((tags, blocks, np.argsort(off).tolist()))
+    return out
+
+
+@pytest.mark.parametrize("interleave, budget", [("pixel", None), ("band", None),
+                                                ("pixel", 0), ("band", 3_000_000)])
+def test_cog_built_from_tiles_in_memory_equals_the_one_from_tile_files(tmp_path, monkeypatch,
+                                                                       interleave, budget):
+    """The same file, whether the compressed blocks (full resolution and overviews, these
+    compressed in the encoder threads) are held in memory (budget None), all spilled to the
+    work folder (0) or some of each."""
+    if budget is not None:
+        monkeypatch.setattr(cog_direct, "MEMORY_BLOCKS", budget)
+        monkeypatch.setattr(cog_direct, "MEMORY_LEVELS", budget // 3)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         a = _image(1537, 2001)
@@ -212,6 +238,11 @@ def test_cog_built_from_tiles_in_memory_equals_the_one_from_tile_files(tmp_path,
             np.testing.assert_array_equal(m.read(), a)
         for lm, lf in zip(_levels(memory), _levels(files)):
             np.testing.assert_array_equal(lm, lf)
+        # the same file but for the compressed bytes (ISA-L's deflate of the same block is
+        # not always the same bytes) and so the offsets
+        assert _structure(memory) == _structure(files)
+        spilled = [p.name for p in work.iterdir()]
+        assert ("levels.bin" in spilled) == (budget is not None)
 
 
 @pytest.mark.parametrize("bands, interleave", [(1, "pixel"), (2, "pixel"), (2, "band")])
