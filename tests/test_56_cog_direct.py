@@ -209,12 +209,11 @@ def _structure(path):
                                                 ("pixel", 0), ("band", 3_000_000)])
 def test_cog_built_from_tiles_in_memory_equals_the_one_from_tile_files(tmp_path, monkeypatch,
                                                                        interleave, budget):
-    """The same file, whether the compressed blocks (full resolution and overviews, these
-    compressed in the encoder threads) are held in memory (budget None), all spilled to the
-    work folder (0) or some of each."""
+    """The same file, whether the full-resolution blocks compressed in the encoder threads
+    are held in memory (budget None), all spilled to the work folder (0) or some of
+    each."""
     if budget is not None:
         monkeypatch.setattr(cog_direct, "MEMORY_BLOCKS", budget)
-        monkeypatch.setattr(cog_direct, "MEMORY_LEVELS", budget // 3)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         a = _image(1537, 2001)
@@ -241,8 +240,7 @@ def test_cog_built_from_tiles_in_memory_equals_the_one_from_tile_files(tmp_path,
         # the same file but for the compressed bytes (ISA-L's deflate of the same block is
         # not always the same bytes) and so the offsets
         assert _structure(memory) == _structure(files)
-        spilled = [p.name for p in work.iterdir()]
-        assert ("levels.bin" in spilled) == (budget is not None)
+        assert ((work / "blocks.bin").stat().st_size > 0) == (budget is not None)
 
 
 @pytest.mark.parametrize("bands, interleave", [(1, "pixel"), (2, "pixel"), (2, "band")])

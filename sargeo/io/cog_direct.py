@@ -54,14 +54,6 @@ CODING_TAGS = (tiff.BITS_PER_SAMPLE, tiff.COMPRESSION, tiff.PHOTOMETRIC,
 #: spilled to a file in the work folder (memory stays bounded; most outputs need no spill)
 MEMORY_BLOCKS = 512 << 20
 
-#: the overviews' compressed blocks held in memory up to this many bytes (about a third of the
-#: full resolution's), the rest spilled to a file in the work folder
-MEMORY_LEVELS = 256 << 20
-
-#: overview block rows compressed in the encoder threads at most this many ahead of the one
-#: stored
-QUEUED_LEVEL_ROWS = 8
-
 #: files from this size on are BigTIFF
 BIGTIFF_FROM = 2 ** 32 - 1024
 
@@ -252,23 +244,16 @@ def read_raw(path, bands=None) -> np.ndarray:
 
 class _Pyramid:
     """The overview levels of an image fed as strips of whole rows, top to bottom; each level
-    compresses its rows in whole block rows (:func:`encode_blocks`), in the threads of
-    :attr:`submit` where it is set (``ThreadPoolExecutor.submit``), else on the caller's
-    thread. The compressed blocks are held in memory up to :data:`MEMORY_LEVELS` bytes, the
-    rest spilled to one file."""
+    compresses its rows in whole block rows (:func:`encode_blocks`) into one spill file."""
 
     def __init__(self, layout: CogLayout, kinds, folder: Path):
-        from collections import deque
-
         from .. import raster_kernels as rk
         self.kinds = np.asarray(kinds, np.int64)
         self.levels = []
         self.layout = layout
+        # every level's blocks, compressed as they are complete, in one spill file
         self.spill_path = Path(folder) / "levels.bin"
-        self.spill = None             # opened for the first block memory does not take
-        self.in_memory = 0
-        self.submit = None
-        self.queue = deque()          # (level, future of its blocks), in the order emitted
+        self.spill = open(self.spill_path, "wb")
         src_w, src_h = layout.width, layout.height
         for k, (w, h) in enumerate(layout.levels, start=1):
             y = rk.overview_axis(src_h, h)
@@ -341,54 +326,29 @@ class _Pyramid:
         if n >= self.block or (last and n):
             a = np.concatenate(L["out"], axis=1) if len(L["out"]) > 1 else L["out"][0]
             k = n if last else (n // self.block) * self.block
-            # the rows are new arrays of this level's (nothing writes to them again): safe
-            # to compress in another thread
-            if self.submit is None:
-                self._store(level, encode_blocks(a[:, :k], self.layout))
-            else:
-                self.queue.append((level, self.submit(encode_blocks, a[:, :k], self.layout)))
-                self._collect(wait=len(self.queue) > QUEUED_LEVEL_ROWS)
+            blocks = encode_blocks(a[:, :k], self.layout)
+            per = len(blocks) // self.layout.planes
+            for q in range(self.layout.planes):
+                for blk in blocks[q * per:(q + 1) * per]:
+                    L["blocks"][q].append((self.spill.tell(), len(blk)))
+                    self.spill.write(blk)
             L["out_row0"] += k
             L["out"] = [a[:, k:]] if k < n else []
 
-    def _collect(self, wait: bool):
-        """Store the compressed block rows that are done, in the order they were emitted
-        (``wait``: until the queue is back to :data:`QUEUED_LEVEL_ROWS`, or empty if that
-        is 0)."""
-        while self.queue and (wait or self.queue[0][1].done()):
-            level, fut = self.queue.popleft()
-            self._store(level, fut.result())
-            wait = wait and len(self.queue) > QUEUED_LEVEL_ROWS
-
-    def _store(self, level: int, blocks: list):
-        """A level's next block row (plane after plane): in memory or in the spill file."""
-        L = self.levels[level]
-        per = len(blocks) // self.layout.planes
-        for q in range(self.layout.planes):
-            for blk in blocks[q * per:(q + 1) * per]:
-                if self.in_memory + len(blk) <= MEMORY_LEVELS:
-                    self.in_memory += len(blk)
-                    L["blocks"][q].append(blk)
-                    continue
-                if self.spill is None:
-                    self.spill = open(self.spill_path, "wb")
-                L["blocks"][q].append((str(self.spill_path), self.spill.tell(), len(blk)))
-                self.spill.write(blk)
-
-    def close(self) -> list:
-        """Every level's blocks (as :attr:`CogBuilder.src` refers to them: the compressed
-        bytes, or (file, offset, byte count)) in the order of its IFD (plane after plane,
-        each row-major)."""
+    def close(self):
+        """(spill file, block offsets, block byte counts) of every level, its blocks in the
+        order of its IFD (plane after plane, each row-major)."""
+        out = []
         for k, L in enumerate(self.levels):
             if L["out"]:
                 rest = np.concatenate(L["out"], axis=1)
                 L["out"] = []
                 self._emit(k, rest, True)
-        while self.queue:
-            self._collect(wait=True)
-        if self.spill is not None:
-            self.spill.close()
-        return [[r for plane in L["blocks"] for r in plane] for L in self.levels]
+            refs = [r for plane in L["blocks"] for r in plane]
+            out.append((str(self.spill_path), np.array([r[0] for r in refs], np.int64),
+                        np.array([r[1] for r in refs], np.int64)))
+        self.spill.close()
+        return out
 
 
 def _template_tags(folder: Path, crs_wkt, transform, tags, descriptions, bands) -> dict:
@@ -481,8 +441,6 @@ class CogBuilder:
             self.pool = ThreadPoolExecutor(self.workers)
             self.lock = threading.Lock()
             self.spill = open(self.folder / "blocks.bin", "wb")
-            if self.pyr is not None:
-                self.pyr.submit = self.pool.submit      # the overviews compressed there too
         while len(self.pending) >= 2 * self.workers:
             self.pending.pop(0).result()
         self.pending.append(self.pool.submit(self._encode, data, r0, c0))
@@ -575,13 +533,13 @@ class CogBuilder:
         for f in self.pending:
             f.result()
         self.pending = []
+        self.close()
         levels = []
         if self.pyr is not None:
             if self.strip is not None:
                 self._flush_strip()
             self._feed_nan_until(self.layout.height)
-            levels = self.pyr.close()         # before the encoders stop: they compress it
-        self.close()
+            levels = self.pyr.close()
         lay = self.layout
         geo = _template_tags(self.folder, crs_wkt, transform, tags, descriptions, lay.bands)
         # a block of nodata, for the blocks no tile covers
@@ -675,8 +633,7 @@ def _write(out_path, layout: CogLayout, geo: dict, coding: dict, src, nan_block:
     full resolution last), each with its size before it and its last 4 bytes after it."""
     src = [row for plane in src for row in plane]       # plane after plane, row-major
     sizes0 = [[_ref_size(s, nan_block) for s in row] for row in src]
-    level_sizes = [np.array([_ref_size(r, nan_block) for r in refs], np.int64)
-                   for refs in levels]
+    level_sizes = [cnt for _, _, cnt in levels]
     data_bytes = sum(sum(r) for r in sizes0) + sum(int(c.sum()) for c in level_sizes)
     n_blocks = sum(len(r) for r in sizes0) + sum(c.size for c in level_sizes)
     for big in (False, True):
@@ -731,10 +688,11 @@ def _write(out_path, layout: CogLayout, geo: dict, coding: dict, src, nan_block:
 
             f.flush()
             out = _BlockCopier(f.fileno())
+            for lv in range(len(levels), 0, -1):
+                path, offs, cnts = levels[lv - 1]
+                for off, cnt in zip(offs, cnts):
+                    out.copy(path, int(off), int(cnt))
             try:
-                for lv in range(len(levels), 0, -1):
-                    for ref in levels[lv - 1]:
-                        out.block(ref, nan_block)
                 for row in src:
                     for s in row:
                         out.block(s, nan_block)
@@ -744,9 +702,9 @@ def _write(out_path, layout: CogLayout, geo: dict, coding: dict, src, nan_block:
 
 
 def _ref_size(ref, nan_block: bytes) -> int:
-    """The byte count of a block given by its reference (in :attr:`CogBuilder.src` or a
-    level of :meth:`_Pyramid.close`): None (no tile: the nodata block), the compressed bytes
-    (held in memory) or (file, offset, byte count)."""
+    """The byte count of a full-resolution block given by its reference in
+    :attr:`CogBuilder.src`: None (no tile: the nodata block), the compressed bytes (held in
+    memory) or (file, offset, byte count)."""
     return len(nan_block) if ref is None else len(ref) if isinstance(ref, bytes) else ref[2]
 
 
@@ -761,18 +719,14 @@ class _BlockCopier:
         self.kernel_copy = hasattr(os, "copy_file_range")
 
     def block(self, ref, nan_block: bytes):
-        """A block by its reference (:func:`_ref_size`)."""
+        """A full-resolution block by its reference (:func:`_ref_size`)."""
         if ref is None or isinstance(ref, bytes):
             self.put(nan_block if ref is None else ref)
         else:
             self.copy(*ref)
 
     def put(self, data: bytes):
-        parts = [struct.pack("<I", len(data)), data, data[-4:]]
-        # no copy of the block to join them where there is writev (not on Windows)
-        n = os.writev(self.fd, parts) if hasattr(os, "writev") else 0
-        if n < len(data) + 8:
-            _write_all(self.fd, b"".join(parts)[n:])
+        _write_all(self.fd, struct.pack("<I", len(data)) + data + data[-4:])
 
     def copy(self, path, offset: int, count: int):
         src = self.handles.get(path)
