@@ -178,7 +178,14 @@ def finite_indices(a, ranks):
 @_sized(lambda line, *a: line.size)
 def remap_maps(line, col, r0, c0, sr, sc):
     """cv2.remap's (map_x, map_y), float32, of pixel-centre (line, column) in a source window
-    starting at (r0, c0) and decimated by (sr, sc); -1 where line is NaN."""
+    starting at (r0, c0) and decimated by (sr, sc); -1 where line is NaN.
+
+    Each position is snapped to the middle of its 1/4096-pixel step (it moves by 0.00025 px
+    at most; OpenCV itself works in steps of 1/32): float32 holds it exactly within 2,048
+    pixels of the window's start (the windows of the default tiles), so that its fraction is
+    the same wherever the window starts. Unsnapped, the float32 rounding of the same point
+    differs between windows, and so, now and then, OpenCV's step for it: lanczos values
+    differed by a few percent between tilings."""
     rows, cols = line.shape
     mx = np.empty((rows, cols), dtype=np.float32)
     my = np.empty((rows, cols), dtype=np.float32)
@@ -186,8 +193,9 @@ def remap_maps(line, col, r0, c0, sr, sc):
         for k in range(cols):
             a = line[i, k]
             if a == a:
-                my[i, k] = (a - r0 + 0.5) / sr - 0.5
-                mx[i, k] = (col[i, k] - c0 + 0.5) / sc - 0.5
+                my[i, k] = (math.floor(((a - r0 + 0.5) / sr - 0.5) * 4096.0) + 0.5) / 4096.0
+                mx[i, k] = (math.floor(((col[i, k] - c0 + 0.5) / sc - 0.5) * 4096.0)
+                            + 0.5) / 4096.0
             else:
                 my[i, k] = -1.0
                 mx[i, k] = -1.0

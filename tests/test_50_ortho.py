@@ -337,6 +337,40 @@ def test_multilooked_amplitude_of_complex_input_averages_power(setup, tmp_path, 
     assert a[ok].min() > 0
 
 
+@pytest.mark.parametrize("resampling, multilook, res", [
+    ("lanczos", False, 0.3), ("cubic", False, 0.3), ("bilinear", False, 0.3),
+    ("lanczos", True, 1.5), ("bilinear", True, 1.5)])
+def test_exact_orthos_do_not_depend_on_the_tile_size(setup, tmp_path, resampling, multilook,
+                                                     res):
+    """With per-pixel geometry (exact) the tiles are only units of work: a random image
+    (every pixel independent, so a source window short of the kernel's reach shows at once:
+    OpenCV replicates the window's edge) comes out the same with tiles of 96, 128 and 512 px,
+    seams included. Lanczos reaches 3 pixels below and 4 above the sample point, cubic 1 and
+    2; multilooked, as many boxes."""
+    d, sc, crs, dem_tr = setup
+    model = sensors.SensorModel(sc, "rd")
+    dem = read_dem(d / "dem.tif")
+    grid = geocode.output_grid(model, dem, res)
+    img = tmp_path / "noise.tif"
+    with rasterio.open(img, "w", driver="GTiff", width=COLS, height=LINES, count=1,
+                       dtype="float32", transform=from_origin(0, 0, 1, 1)) as ds:
+        ds.write(np.random.default_rng(9).uniform(0, 100, (1, LINES, COLS)).astype(np.float32))
+    out = {}
+    for size in (512, 128, 96):
+        production.orthorectify(model, img, dem, grid, tmp_path / f"t{size}.tif",
+                                resampling=resampling, multilook=multilook, exact=True,
+                                tile_size=size)
+        with rasterio.open(tmp_path / f"t{size}.tif") as ds:
+            out[size] = ds.read(1)
+    ok = np.isfinite(out[512])
+    assert ok.sum() > 0.3 * ok.size
+    for size in (128, 96):
+        np.testing.assert_array_equal(np.isfinite(out[size]), ok)
+        # DN of 0..100 noise: a replicated edge pixel moves a value by several DN; 0.01 DN
+        # is 1e-4 px of the exact solutions' convergence
+        assert np.abs(out[size][ok] - out[512][ok]).max() < 0.01, size
+
+
 def test_layover_and_shadow_mask_around_a_ridge(tmp_path):
     """An east-west ridge 60 m high on flat ground, seen from the north (an east-flying,
     right-looking scene): shadow lies south of it, layover on and north of it, nothing far

@@ -54,17 +54,22 @@ def _read_window(src, bands, r0, r1, c0, c1, fr, fc):
     return src.read(bands, window=win, out_shape=out_shape, resampling=Resampling.average)
 
 
+#: the source pixels (or multilook boxes) an OpenCV kernel reads beyond its sample point,
+#: below and above: nearest and bilinear are given cubic's reach (the windows they had)
+REACH = {"nearest": (1, 2), "bilinear": (1, 2), "cubic": (1, 2), "lanczos": (3, 4)}
+
+
 def _align(a, b, f, n):
-    """Grow [a, b) to a whole number of f-pixel boxes inside [0, n) (f = 1 if impossible)."""
+    """Grow [a, b) to whole f-pixel boxes of the image's box grid (boxes from pixel 0, so
+    that every tile averages the same boxes) inside [0, n); the image's last, partial box
+    is left out (f = 1 if no whole box is left)."""
     if f == 1:
         return a, b, 1
-    k = -(-(b - a) // f)
-    b2 = a + k * f
-    if b2 > n:
-        a, b2 = n - k * f, n
-    if a < 0:
-        return max(a, 0), min(b, n), 1
-    return a, b2, f
+    a2 = a - a % f
+    b2 = min(-(-b // f) * f, n - n % f)
+    if b2 - a2 < f:
+        return a, b, 1
+    return a2, b2, f
 
 
 def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
@@ -95,10 +100,6 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
         return out
     from .. import ortho_kernels
     lmin, lmax, cmin, cmax = ortho_kernels.finite_bounds(line, col)
-    r0 = max(int(math.floor(lmin)) - 2, 0)
-    r1 = min(int(math.ceil(lmax)) + 3, src.height)
-    c0 = max(int(math.floor(cmin)) - 2, 0)
-    c1 = min(int(math.ceil(cmax)) + 3, src.width)
     fr = fc = 1
     if multilook and min(shape) > 1:
         span_r = np.nanmedian(np.abs(np.diff(line, axis=0))) + np.nanmedian(
@@ -107,6 +108,14 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
             np.abs(np.diff(col, axis=1)))
         fr = max(1, int(span_r)) if np.isfinite(span_r) else 1
         fc = max(1, int(span_c)) if np.isfinite(span_c) else 1
+    # the window: every pixel (box) the kernel reads for the tile's sample points, and one
+    # more for the rounding of the boxes (short of it, OpenCV replicates the window's edge
+    # and the values depend on the tile)
+    lo, hi = REACH[resampling]
+    r0 = max(int(math.floor(lmin)) - (lo + 1) * fr, 0)
+    r1 = min(int(math.ceil(lmax)) + (hi + 1) * fr, src.height)
+    c0 = max(int(math.floor(cmin)) - (lo + 1) * fc, 0)
+    c1 = min(int(math.ceil(cmax)) + (hi + 1) * fc, src.width)
     if (r1 - r0) * (c1 - c0) / (fr * fc) > budget and min(shape) > 8:
         h2, w2 = shape[0] // 2, shape[1] // 2
         for rs in (slice(0, h2), slice(h2, None)):
