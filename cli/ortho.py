@@ -68,7 +68,8 @@ def add_arguments(p):
     p.add_argument("--bounds-crs", metavar="C", help="CRS of --bounds (e.g. EPSG:4326 for "
                    "lon/lat degrees); default the output CRS")
     p.add_argument("--resampling", default="bilinear",
-                   choices=["nearest", "bilinear", "cubic", "lanczos"])
+                   choices=["nearest", "bilinear", "cubic", "lanczos"],
+                   help="interpolation of the source pixels (default bilinear)")
     p.add_argument("--layers", default="",
                    help="extra bands, comma separated: lut (line, column), incidence (local "
                            "incidence, deg), mask (layover 1 / shadow 2), area (A_gamma / A_beta, "
@@ -84,12 +85,14 @@ def add_arguments(p):
                    help="with --radiometry: subtract the product's thermal noise "
                         "(Sentinel-1 noise annotation) from |DN|^2 before calibrating")
     p.add_argument("--db", action="store_true",
-                   help="write 10 log10 of the power (after all averaging in linear power)")
+                   help="write 10 log10 of the power (after all averaging in linear power; "
+                        "zero or negative power has no dB: NaN, nodata)")
     p.add_argument("--multilook", action="store_true",
                    help="average source pixels in boxes of about one output pixel first")
     p.add_argument("--tile-size", type=positive_int, default=512,
                    help="output tile side in pixels: the unit of work and of memory per task "
-                        "(default 512; 16-8192)")
+                        "(default 512; 16-8192); with the interpolated geometry (no --exact) "
+                        "each tile has its own nodes: positions differ by up to 0.01 px")
     p.add_argument("--compress", default="deflate", choices=["deflate", "zstd", "lzw", "none"],
                    help="COG compression, float predictor (default deflate; zstd writes "
                         "faster but needs GDAL >= 2.3 to read)")

@@ -178,14 +178,7 @@ def finite_indices(a, ranks):
 @_sized(lambda line, *a: line.size)
 def remap_maps(line, col, r0, c0, sr, sc):
     """cv2.remap's (map_x, map_y), float32, of pixel-centre (line, column) in a source window
-    starting at (r0, c0) and decimated by (sr, sc); -1 where line is NaN.
-
-    Each position is snapped to the middle of its 1/4096-pixel step (it moves by 0.00025 px
-    at most; OpenCV itself works in steps of 1/32): float32 holds it exactly within 2,048
-    pixels of the window's start (the windows of the default tiles), so that its fraction is
-    the same wherever the window starts. Unsnapped, the float32 rounding of the same point
-    differs between windows, and so, now and then, OpenCV's step for it: lanczos values
-    differed by a few percent between tilings."""
+    starting at (r0, c0) and decimated by (sr, sc); -1 where line is NaN."""
     rows, cols = line.shape
     mx = np.empty((rows, cols), dtype=np.float32)
     my = np.empty((rows, cols), dtype=np.float32)
@@ -193,13 +186,36 @@ def remap_maps(line, col, r0, c0, sr, sc):
         for k in range(cols):
             a = line[i, k]
             if a == a:
-                my[i, k] = (math.floor(((a - r0 + 0.5) / sr - 0.5) * 4096.0) + 0.5) / 4096.0
-                mx[i, k] = (math.floor(((col[i, k] - c0 + 0.5) / sc - 0.5) * 4096.0)
-                            + 0.5) / 4096.0
+                my[i, k] = (a - r0 + 0.5) / sr - 0.5
+                mx[i, k] = (col[i, k] - c0 + 0.5) / sc - 0.5
             else:
                 my[i, k] = -1.0
                 mx[i, k] = -1.0
     return mx, my
+
+
+@_sized(lambda line, *a: line.size)
+def remap_maps_fixed(line, col, r0, c0, sr, sc):
+    """The positions of :func:`remap_maps` as cv2.remap's fixed-point maps (CV_16SC2 whole
+    pixels, CV_16UC1 the 1/32-pixel step of each axis), rounded from float64: what OpenCV
+    makes of float maps for lanczos, without their float32 rounding, which differs with
+    the window's start (and with it, now and then, the step: lanczos values then differed
+    by a few percent between tilings). Bilinear and cubic take float maps as they are."""
+    rows, cols = line.shape
+    whole = np.empty((rows, cols, 2), dtype=np.int16)
+    step = np.empty((rows, cols), dtype=np.uint16)
+    for i in nb.prange(rows):
+        for k in range(cols):
+            a = line[i, k]
+            fy = -32
+            fx = -32
+            if a == a:
+                fy = int(math.floor(((a - r0 + 0.5) / sr - 0.5) * 32.0 + 0.5))
+                fx = int(math.floor(((col[i, k] - c0 + 0.5) / sc - 0.5) * 32.0 + 0.5))
+            whole[i, k, 0] = fx >> 5
+            whole[i, k, 1] = fy >> 5
+            step[i, k] = (fy & 31) * 32 + (fx & 31)
+    return whole, step
 
 
 # --- the mosaic's per-pixel rule (sargeo.production.mosaic), the arithmetic of its array

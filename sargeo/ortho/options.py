@@ -56,6 +56,14 @@ class OrthoOptions:
         if self.radiometry not in QUANTITIES:
             raise InputError("--radiometry", "value", "one of " + ", ".join(QUANTITIES),
                              got=self.radiometry)
+        # options the output would ignore (README: exit 2)
+        if self.amplitude and self.db:
+            raise InputError("--amplitude", "with --db", "one of the two (--db writes 10 log10 "
+                             "of the power; --amplitude writes |DN|)")
+        if self.amplitude and self.radiometry != "dn":
+            raise InputError("--amplitude", "with --radiometry", "--radiometry dn (the "
+                             "radiometric quantities are powers; --db writes them in dB)",
+                             got=self.radiometry)
         if self.resampling not in RESAMPLING:
             raise InputError("--resampling", "value", "one of " + ", ".join(RESAMPLING),
                              got=self.resampling)

@@ -39,7 +39,19 @@ def _window_buffer(shape, dtype) -> np.ndarray:
 def _read_window(src, bands, r0, r1, c0, c1, fr, fc):
     """Source pixels rows r0..r1-1, cols c0..c1-1 of ``bands``, averaged by (fr, fc). The
     full-resolution window of a GDAL dataset is this thread's read buffer (used before the
-    thread reads the next)."""
+    thread reads the next). Pixels GDAL cannot read (a truncated or damaged file) are an
+    :class:`InputError` naming the file and the window."""
+    from rasterio.errors import RasterioIOError
+    try:
+        return _read(src, bands, r0, r1, c0, c1, fr, fc)
+    except RasterioIOError as exc:
+        raise InputError(getattr(src, "name", "the image"),
+                         f"pixels of rows {r0}..{r1 - 1}, columns {c0}..{c1 - 1}",
+                         "pixels GDAL can read (is the file truncated or damaged?)",
+                         got=str(exc)) from None
+
+
+def _read(src, bands, r0, r1, c0, c1, fr, fc):
     from rasterio.enums import Resampling
     from rasterio.io import DatasetReaderBase
     from rasterio.windows import Window
@@ -152,18 +164,22 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
                                             float(r0), float(c0), float(sr), float(sc))
     invalid = ~valid
     interp = RESAMPLING[resampling]
+    # lanczos: OpenCV rounds float maps to its 1/32-pixel steps from float32; rounded here
+    # from float64 instead, the step does not depend on where the window starts
+    maps = (map_x, map_y) if interp != cv2.INTER_LANCZOS4 else ortho_kernels.remap_maps_fixed(
+        np.ascontiguousarray(line, np.float64), np.ascontiguousarray(col, np.float64),
+        float(r0), float(c0), float(sr), float(sc))
     for b in range(data.shape[0]):
         arr = data[b]
         if complex_src:
-            parts = [cv2.remap(np.ascontiguousarray(p, dtype=np.float32), map_x, map_y, interp,
+            parts = [cv2.remap(np.ascontiguousarray(p, dtype=np.float32), *maps, interp,
                                borderMode=cv2.BORDER_REPLICATE) for p in (arr.real, arr.imag)]
             res = parts[0] + 1j * parts[1]
             res = np.abs(res) if amplitude else res
         else:
             # straight into the output band
             arr = np.ascontiguousarray(arr, dtype=np.float32)
-            res = cv2.remap(arr, map_x, map_y, interp, dst=out[b],
-                            borderMode=cv2.BORDER_REPLICATE)
+            res = cv2.remap(arr, *maps, interp, dst=out[b], borderMode=cv2.BORDER_REPLICATE)
             if power is not None and noise is None and interp not in (cv2.INTER_NEAREST,
                                                                       cv2.INTER_LINEAR):
                 # cubic and lanczos overshoot a power image below 0 beside bright pixels

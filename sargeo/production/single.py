@@ -8,6 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Optional
 
+from ..errors import InputError
 from ..geocode.grid import OutputGrid
 from ..io.raster import Dem
 from ..ortho.options import OrthoOptions, OrthoSummary
@@ -171,9 +172,12 @@ def _in_tile_threads(job: OrthoJob, one, workers: int, ahead: int):
 
 def plan_single(model, raster_path, dem, dem_source, grid, options, work_dir) -> OrthoJob:
     """A one-scene job on ``grid`` (the scene's window is the whole grid)."""
-    from ..io.image import open_source
-    with open_source(raster_path, model.scene):
-        pass
+    from ..io.image import is_complex_dtype, open_source
+    with open_source(raster_path, model.scene) as src:
+        if options.amplitude and not is_complex_dtype(src.dtypes[0]):
+            # (in a block, --amplitude is for the complex scenes among others)
+            raise InputError("--amplitude", "image", "a complex (SLC) image (real pixels "
+                             "are written as they are)", got=f"{src.dtypes[0]} {raster_path}")
     job = plan_block([model], [raster_path], dem, dem_source, grid, options, work_dir)
     w = job.windows[0]
     whole = SceneWindow(0, w.scene_id, 0, 0, grid.height, grid.width, w.tiles)

@@ -1,0 +1,78 @@
+"""What the ninth new-user trial found (besides the tile-size dependence that
+test_50_ortho's ``tile_size`` test covers): a raster that breaks while its pixels are read
+was an internal error (exit 1); ``--amplitude`` that the output ignores was accepted."""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import numpy as np
+import pytest
+import rasterio
+
+from .conftest import ROOT, one_error, run_cli
+
+S = ROOT / "sample_data" / "ortho"
+ORTHO = ["ortho", S / "scene.json", "--dem", S / "dem.tif", "--orientation",
+         S / "orientation.json"]
+
+
+def test_a_raster_cut_short_is_exit_2_naming_it(tmp_path, capsys):
+    """A tiled, compressed copy of the sample image cut in half: its header is whole, so it
+    opens, and the tiles past the cut fail only when they are read."""
+    with rasterio.open(S / "image.tif") as ds:
+        profile, pixels = ds.profile, ds.read()
+    profile.update(tiled=True, blockxsize=256, blockysize=256, compress="deflate")
+    whole = tmp_path / "whole.tif"
+    with rasterio.open(whole, "w", **profile) as ds:
+        ds.write(pixels)
+    cut = tmp_path / "cut.tif"
+    shutil.copy(whole, cut)
+    os.truncate(cut, whole.stat().st_size // 2)
+    out = tmp_path / "o.tif"
+    code, _, err = run_cli(capsys, *ORTHO, "--raster", cut, "--out", out)
+    line = one_error(code, err, str(cut))
+    assert "pixels of rows" in line and "truncated or damaged" in line
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == [
+        "cut.tif", "whole.tif"]
+    # the whole copy is fine
+    code, _, err = run_cli(capsys, *ORTHO, "--raster", whole, "--out", out)
+    assert code == 0, err
+
+
+@pytest.mark.parametrize("extra, names", [
+    (["--amplitude", "--db"], "with --db"),
+    (["--amplitude", "--radiometry", "beta0"], "with --radiometry"),
+    (["--amplitude"], "a complex (SLC) image"),        # the sample image is uint8
+])
+def test_amplitude_the_output_would_ignore_is_exit_2(tmp_path, capsys, extra, names):
+    out = tmp_path / "o.tif"
+    code, _, err = run_cli(capsys, *ORTHO, *extra, "--out", out)
+    line = one_error(code, err, "--amplitude")
+    assert names in line
+    assert not out.exists()
+
+
+def test_amplitude_of_complex_input_is_still_taken(tmp_path, capsys):
+    """The sample image as a complex one (its DN times a random phase): --amplitude
+    gives the DN back, within float rounding of the interpolation."""
+    with rasterio.open(S / "image.tif") as ds:
+        profile, dn = ds.profile, ds.read().astype(np.float32)
+    phase = np.random.default_rng(3).uniform(0, 2 * np.pi, dn.shape)
+    profile = {k: v for k, v in profile.items() if k not in ("photometric", "jpeg_quality")}
+    profile.update(dtype="complex64", compress="deflate")
+    slc = tmp_path / "slc.tif"
+    with rasterio.open(slc, "w", **profile) as ds:
+        ds.write((dn * np.exp(1j * phase)).astype(np.complex64))
+    out = tmp_path / "a.tif"
+    code, _, err = run_cli(capsys, *ORTHO, "--raster", slc, "--amplitude", "--resampling",
+                           "nearest", "--out", out)
+    assert code == 0, err
+    with rasterio.open(out) as ds:
+        a = ds.read(1)
+        assert ds.dtypes[0] == "float32"
+    ok = np.isfinite(a)
+    assert ok.sum() > 1e6
+    # nearest: every output pixel is |DN| of one source pixel
+    assert np.isin(np.round(a[ok]), np.unique(dn)).all()
