@@ -20,13 +20,17 @@ from pathlib import Path
 
 import numpy as np
 
+from .common import SCENE_FORMATS
 from .common import (add_crs_arg, add_prior_args, check_block, finite_or_null, load_scene,
                      log, priors_from, product_priors, scene_files, sigma)
 
 
 def add_arguments(p):
-    p.add_argument("scenes", nargs="+", metavar="SCENE", help="scene files or folders")
-    p.add_argument("--measurements", required=True)
+    p.add_argument("scenes", nargs="+", metavar="SCENE",
+                   help="scene metadata: " + SCENE_FORMATS + "; or a folder of them")
+    p.add_argument("--measurements", required=True,
+                   help="image measurements CSV (point_id,scene_id,line,column), from "
+                        "sargeo match or measured by hand")
     p.add_argument("--points", required=True, help="known points CSV (id,x,y,z[,sx,sy,sz])")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--control", default="", help="comma-separated GCP ids")

@@ -20,13 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
+from .common import SCENE_FORMATS
 from .common import (Progress, add_crs_arg, add_dem_args, add_model_args, check_block,
                      check_orientation_names, finite_or_null, load_orientation, load_scene,
                      log, positive_float, scene_files, sigma)
 
 
 def add_arguments(p):
-    p.add_argument("scenes", nargs="+", metavar="SCENE", help="scene files or folders")
+    p.add_argument("scenes", nargs="+", metavar="SCENE",
+                   help="scene metadata: " + SCENE_FORMATS + "; or a folder of them")
     add_dem_args(p, what="the scenes need")
     p.add_argument("--out", required=True, help="measurements CSV for sargeo adjust")
     p.add_argument("--spacing", type=positive_float, default=150.0,

@@ -17,16 +17,14 @@ import math
 
 import numpy as np
 
+from .common import SCENE_FORMATS
 from .common import (add_crs_arg, add_prior_args, check_block, load_scene, log, priors_from,
                      product_priors)
 
 
 def add_arguments(p):
     p.add_argument("scene", metavar="SCENE",
-                   help="scene metadata: sargeo-scene/1 JSON, a Sentinel-1 annotation XML or "
-                   "SAFE folder/zip, TerraSAR-X product XML, a SICD (NITF or XML), a NISAR "
-                   "RSLC HDF5, an RCM product folder or product.xml, an ICEYE product XML or "
-                   "SLC HDF5, or a Capella extended JSON or GeoTIFF")
+                   help="scene metadata: " + SCENE_FORMATS)
     p.add_argument("--points", required=True, help="ground points CSV (id,x,y,z)")
     p.add_argument("--measurements", required=True,
                    help="image measurements CSV (point_id,scene_id,line,column or id,line,column)")

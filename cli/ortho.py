@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .common import SCENE_FORMATS
 from .common import (Progress, add_dem_args, add_model_args, check_distinct_paths,
                      check_free_space, check_orientation_covers, check_output_file,
                      check_writable_folder, dem_spec, finite_float, input_paths,
@@ -43,9 +44,7 @@ from .common import (Progress, add_dem_args, add_model_args, check_distinct_path
 
 def add_arguments(p):
     p.add_argument("scenes", metavar="SCENE", nargs="+",
-                   help="scene metadata: sargeo-scene/1 JSON, Sentinel-1 annotation XML, "
-                   "TerraSAR-X product XML, SICD NITF, RCM product folder, ICEYE product "
-                   "XML, Capella extended JSON, or a folder of them")
+                   help="scene metadata: " + SCENE_FORMATS + "; or a folder of them")
     add_dem_args(p, what="the scenes need")
     out = p.add_mutually_exclusive_group(required=True)
     out.add_argument("--out", help="output COG (one SCENE)")

@@ -12,16 +12,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from .common import SCENE_FORMATS
 from .common import (add_crs_arg, add_dem_args, add_model_args, dem_spec, load_orientation,
                      load_scene, log, surface_height)
 
 
 def add_arguments(p):
     p.add_argument("scene", metavar="SCENE",
-                   help="sargeo-scene/1 JSON, a Sentinel-1 annotation or SAFE folder/zip, "
-                   "TerraSAR-X product XML, a SICD (NITF or XML), a NISAR RSLC HDF5, an RCM "
-                   "product folder or product.xml, an ICEYE product XML or SLC HDF5, or a "
-                   "Capella extended JSON or GeoTIFF")
+                   help="scene metadata: " + SCENE_FORMATS)
     p.add_argument("--to", required=True, choices=["image", "ground"],
                    help="image: ground points (id,x,y,z in --crs) -> line, column, azimuth "
                         "time, slant range; ground: image points (id,line,column or the "

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .common import SCENE_FORMATS
 from .common import (add_crs_arg, add_model_args, check_distinct_paths, check_orientation_covers,
                      check_output_file, check_output_names, input_paths,
                      load_orientation, load_scene, log, non_negative_float, positive_int,
@@ -43,8 +44,7 @@ DECIMALS = {"line": 6, "column": 6, "line_predicted": 6, "column_predicted": 6, 
 
 def add_arguments(p):
     p.add_argument("scene", metavar="SCENE",
-                   help="scene metadata: sargeo-scene/1 JSON, Sentinel-1 annotation XML, "
-                   "TerraSAR-X product XML, SICD, or a NISAR RSLC (HDF5)")
+                   help="scene metadata: " + SCENE_FORMATS)
     p.add_argument("--points", required=True, metavar="REFLECTORS.csv",
                    help="reflectors: sargeo points CSV (id,x,y,z), UAVSAR or NISAR corner "
                         "reflector CSV")
