@@ -275,6 +275,10 @@ def _run(args, paths, options, mosaic_layers, remote) -> int:
     dem = spec.read()
     for m, p in zip(models, paths):
         cov = dem_coverage(m, dem)
+        if cov.fraction == 0 and not np.isfinite(cov.footprint).all():
+            # no image pixel reaches the ground the DEM describes (no footprint to name)
+            raise InputError(dem.source, "heights", f"heights that the rays of {p} reach "
+                             "(are they above the sensor, or in another unit or datum?)")
         if cov.fraction == 0:
             raise InputError(dem.source, "extent", f"a DEM that covers the footprint of {p} "
                              f"(lon {cov.footprint[0]:.4f}..{cov.footprint[2]:.4f}, lat "

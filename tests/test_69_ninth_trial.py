@@ -76,3 +76,17 @@ def test_amplitude_of_complex_input_is_still_taken(tmp_path, capsys):
     assert ok.sum() > 1e6
     # nearest: every output pixel is |DN| of one source pixel
     assert np.isin(np.round(a[ok]), np.unique(dn)).all()
+
+
+def test_a_dem_above_the_sensor_is_named_for_its_heights(tmp_path, capsys):
+    """The sample DEM raised by 20 km (the sensor flies at about 3 km): no ray reaches it,
+    so there is no footprint to compare extents with (the message gave 'lon nan..nan')."""
+    with rasterio.open(S / "dem.tif") as ds:
+        profile, h = ds.profile, ds.read()
+    high = tmp_path / "high.tif"
+    with rasterio.open(high, "w", **profile) as ds:
+        ds.write(h + 20000.0)
+    code, _, err = run_cli(capsys, "ortho", S / "scene.json", "--dem", high, "--orientation",
+                           S / "orientation.json", "--out", tmp_path / "o.tif")
+    line = one_error(code, err, f"{high}: heights")
+    assert "nan" not in line.lower()
