@@ -20,9 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import SCENE_FORMATS
-from .common import (add_crs_arg, add_prior_args, check_block, finite_or_null, load_scene,
-                     log, priors_from, product_priors, scene_files, sigma)
+from .common import (SCENE_FORMATS, add_crs_arg, add_prior_args, check_block, finite_or_null,
+                     load_scene, log, priors_from, product_priors, scene_files, sigma)
 
 
 def add_arguments(p):

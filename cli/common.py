@@ -14,13 +14,12 @@ log = logging.getLogger("sargeo.cli")
 #: --polarization and --swath)
 SCENE_OPTIONS = {"propagation": True, "frequency": None, "polarization": None, "swath": None}
 
-
-
 #: what a SCENE argument may be (every command reads the same products)
 SCENE_FORMATS = ("sargeo-scene/1 JSON, a Sentinel-1 annotation XML or SAFE folder/zip, "
                  "TerraSAR-X product XML, a SICD (NITF or XML), a NISAR RSLC HDF5, an RCM "
                  "product folder or product.xml, an ICEYE product XML or SLC HDF5, or a "
                  "Capella extended JSON or GeoTIFF")
+
 
 def add_scene_options(p):
     """--frequency, --polarization and --swath: which image of a NISAR product or of a

@@ -20,10 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import SCENE_FORMATS
-from .common import (Progress, add_crs_arg, add_dem_args, add_model_args, check_block,
-                     check_orientation_names, finite_or_null, load_orientation, load_scene,
-                     log, positive_float, scene_files, sigma)
+from .common import (Progress, SCENE_FORMATS, add_crs_arg, add_dem_args, add_model_args,
+                     check_block, check_orientation_names, finite_or_null, load_orientation,
+                     load_scene, log, positive_float, scene_files, sigma)
 
 
 def add_arguments(p):

@@ -17,9 +17,8 @@ import math
 
 import numpy as np
 
-from .common import SCENE_FORMATS
-from .common import (add_crs_arg, add_prior_args, check_block, load_scene, log, priors_from,
-                     product_priors)
+from .common import (SCENE_FORMATS, add_crs_arg, add_prior_args, check_block, load_scene, log,
+                     priors_from, product_priors)
 
 
 def add_arguments(p):

@@ -33,13 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import SCENE_FORMATS
-from .common import (Progress, add_dem_args, add_model_args, check_distinct_paths,
+from .common import (Progress, SCENE_FORMATS, add_dem_args, add_model_args, check_distinct_paths,
                      check_free_space, check_orientation_covers, check_output_file,
-                     check_writable_folder, dem_spec, finite_float, input_paths,
-                     load_orientation, load_scene, log, outputs_committed, plural,
-                     non_negative_float, non_negative_int, positive_float, positive_int,
-                     scene_files, size_text)
+                     check_writable_folder, dem_spec, finite_float, input_paths, load_orientation,
+                     load_scene, log, non_negative_float, non_negative_int, outputs_committed,
+                     plural, positive_float, positive_int, scene_files, size_text)
 
 
 def add_arguments(p):

@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import SCENE_FORMATS
-from .common import (add_crs_arg, add_dem_args, add_model_args, dem_spec, load_orientation,
-                     load_scene, log, surface_height)
+from .common import (SCENE_FORMATS, add_crs_arg, add_dem_args, add_model_args, dem_spec,
+                     load_orientation, load_scene, log, surface_height)
 
 
 def add_arguments(p):

@@ -25,11 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import SCENE_FORMATS
-from .common import (add_crs_arg, add_model_args, check_distinct_paths, check_orientation_covers,
-                     check_output_file, check_output_names, input_paths,
-                     load_orientation, load_scene, log, non_negative_float, positive_int,
-                     sigma)
+from .common import (SCENE_FORMATS, add_crs_arg, add_model_args, check_distinct_paths,
+                     check_orientation_covers, check_output_file, check_output_names, input_paths,
+                     load_orientation, load_scene, log, non_negative_float, positive_int, sigma)
 
 COLUMNS = ["id", "line", "column", "line_predicted", "column_predicted", "d_line", "d_column",
            "azimuth_error_m", "range_error_m", "irw_azimuth_m", "irw_range_m",
