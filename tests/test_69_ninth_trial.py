@@ -90,3 +90,22 @@ def test_a_dem_above_the_sensor_is_named_for_its_heights(tmp_path, capsys):
                            S / "orientation.json", "--out", tmp_path / "o.tif")
     line = one_error(code, err, f"{high}: heights")
     assert "nan" not in line.lower()
+
+
+def test_multilooked_sample_does_not_depend_on_the_tile_size(tmp_path, capsys):
+    """The sample at 1.5 m multilooked (boxes of about 4 x 6 source pixels): the box size is
+    the scene's, not each tile's own estimate (tiles of 128 px chose other boxes than the
+    one 512 px tile: up to 47 DN apart, a second trial found)."""
+    out = {}
+    for size in (512, 128, 96):
+        path = tmp_path / f"m{size}.tif"
+        code, _, err = run_cli(capsys, *ORTHO, "--exact", "--multilook", "--resolution",
+                               "1.5", "--tile-size", size, "--out", path)
+        assert code == 0, err
+        with rasterio.open(path) as ds:
+            out[size] = ds.read(1)
+    ok = np.isfinite(out[512])
+    assert ok.sum() > 50000
+    for size in (128, 96):
+        np.testing.assert_array_equal(np.isfinite(out[size]), ok)
+        assert np.abs(out[size][ok] - out[512][ok]).max() < 0.05, size

@@ -85,7 +85,7 @@ def _align(a, b, f, n):
 
 
 def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
-               multilook=False, budget: int = 1 << 24, power=None, noise=None):
+               multilook=False, budget: int = 1 << 24, power=None, noise=None, looks=None):
     """Resample ``bands`` of the open rasterio dataset ``src`` at (line, col) (pixel-centre
     based); returns (n_bands, rows, cols), NaN where line is NaN.
 
@@ -99,7 +99,9 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
     exceed ``budget`` pixels is split in four (memory stays bounded, geolocation stays exact).
     With ``multilook`` the window is first averaged in boxes of about one output pixel (less
     aliasing when output pixels are much larger than source pixels; box averages shift values
-    near the image edges by up to half a box)."""
+    near the image edges by up to half a box), of ``looks`` (rows, columns) source pixels
+    where given (the scene's: :func:`sargeo.ortho.tile.scene_looks`), else of this tile's
+    spans."""
     import cv2
     valid = np.isfinite(line)
     shape = line.shape
@@ -113,7 +115,9 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
     from .. import ortho_kernels
     lmin, lmax, cmin, cmax = ortho_kernels.finite_bounds(line, col)
     fr = fc = 1
-    if multilook and min(shape) > 1:
+    if multilook and looks is not None:
+        fr, fc = looks
+    elif multilook and min(shape) > 1:
         span_r = np.nanmedian(np.abs(np.diff(line, axis=0))) + np.nanmedian(
             np.abs(np.diff(line, axis=1)))
         span_c = np.nanmedian(np.abs(np.diff(col, axis=0))) + np.nanmedian(
@@ -133,7 +137,7 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
         for rs in (slice(0, h2), slice(h2, None)):
             for cs in (slice(0, w2), slice(w2, None)):
                 out[:, rs, cs] = remap_tile(src, bands, line[rs, cs], col[rs, cs], resampling,
-                                            amplitude, multilook, budget, power, noise)
+                                            amplitude, multilook, budget, power, noise, looks)
         return out
     # whole multiples of the averaging factor, so every averaged pixel is an f x f box
     r0, r1, fr = _align(r0, r1, fr, src.height)
