@@ -164,17 +164,23 @@ def dem_coverage(model: SensorModel, dem: Dem, samples: int = 33) -> DemCoverage
     return DemCoverage(fraction, foot, dem.bounds_geodetic())
 
 
+def project_grid_points(model: SensorModel, grid: OutputGrid, dem: Dem, rows, cols):
+    """(image projection, DEM heights) of the centres of grid pixels (rows, cols) on the
+    DEM; heights outside the DEM (NaN in the second) are taken as its mean."""
+    x, y = pixel_centres(grid.transform, rows, cols)
+    lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
+    h = dem.sample_geodetic(lon, lat)
+    fill = np.where(np.isfinite(h), h, np.nanmean(dem.heights_m))
+    return model.ground_to_image(geodetic_to_ecef(np.radians(lat), np.radians(lon), fill)), h
+
+
 def coverage(model: SensorModel, grid: OutputGrid, dem: Dem, samples: int = 64):
     """(fraction of the grid inside the image footprint, fraction of that covered by the DEM),
     from a coarse sample of the grid (heights outside the DEM taken as its mean)."""
     rows = np.linspace(0, grid.height - 1, min(samples, grid.height))
     cols = np.linspace(0, grid.width - 1, min(samples, grid.width))
     rr, cc = np.meshgrid(np.round(rows), np.round(cols), indexing="ij")
-    x, y = pixel_centres(grid.transform, rr.ravel(), cc.ravel())
-    lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
-    h = dem.sample_geodetic(lon, lat)
-    fill = np.where(np.isfinite(h), h, np.nanmean(dem.heights_m))
-    proj = model.ground_to_image(geodetic_to_ecef(np.radians(lat), np.radians(lon), fill))
+    proj, h = project_grid_points(model, grid, dem, rr.ravel(), cc.ravel())
     im = model.scene.image
     inside = proj.valid & im.contains(proj.line, proj.column)
     frac = float(inside.mean())

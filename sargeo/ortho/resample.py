@@ -85,7 +85,7 @@ def _align(a, b, f, n):
 
 
 def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
-               multilook=False, budget: int = 1 << 24, power=None, noise=None, looks=None):
+               looks=None, budget: int = 1 << 24, power=None, noise=None):
     """Resample ``bands`` of the open rasterio dataset ``src`` at (line, col) (pixel-centre
     based); returns (n_bands, rows, cols), NaN where line is NaN.
 
@@ -97,11 +97,10 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
 
     The source window a block needs is read at full resolution; a block whose window would
     exceed ``budget`` pixels is split in four (memory stays bounded, geolocation stays exact).
-    With ``multilook`` the window is first averaged in boxes of about one output pixel (less
-    aliasing when output pixels are much larger than source pixels; box averages shift values
-    near the image edges by up to half a box), of ``looks`` (rows, columns) source pixels
-    where given (the scene's: :func:`sargeo.ortho.tile.scene_looks`), else of this tile's
-    spans."""
+    With ``looks`` (rows, columns: multilook, the scene's boxes of about one output pixel,
+    :func:`sargeo.ortho.tile.scene_looks`) the window is first averaged in boxes of that many
+    source pixels (less aliasing when output pixels are much larger than source pixels; box
+    averages shift values near the image edges by up to half a box)."""
     import cv2
     valid = np.isfinite(line)
     shape = line.shape
@@ -114,16 +113,7 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
         return out
     from .. import ortho_kernels
     lmin, lmax, cmin, cmax = ortho_kernels.finite_bounds(line, col)
-    fr = fc = 1
-    if multilook and looks is not None:
-        fr, fc = looks
-    elif multilook and min(shape) > 1:
-        span_r = np.nanmedian(np.abs(np.diff(line, axis=0))) + np.nanmedian(
-            np.abs(np.diff(line, axis=1)))
-        span_c = np.nanmedian(np.abs(np.diff(col, axis=0))) + np.nanmedian(
-            np.abs(np.diff(col, axis=1)))
-        fr = max(1, int(span_r)) if np.isfinite(span_r) else 1
-        fc = max(1, int(span_c)) if np.isfinite(span_c) else 1
+    fr, fc = looks if looks is not None else (1, 1)
     # the window: every pixel (box) the kernel reads for the tile's sample points, and one
     # more for the rounding of the boxes (short of it, OpenCV replicates the window's edge
     # and the values depend on the tile)
@@ -137,7 +127,7 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
         for rs in (slice(0, h2), slice(h2, None)):
             for cs in (slice(0, w2), slice(w2, None)):
                 out[:, rs, cs] = remap_tile(src, bands, line[rs, cs], col[rs, cs], resampling,
-                                            amplitude, multilook, budget, power, noise, looks)
+                                            amplitude, looks, budget, power, noise)
         return out
     # whole multiples of the averaging factor, so every averaged pixel is an f x f box
     r0, r1, fr = _align(r0, r1, fr, src.height)
@@ -163,16 +153,14 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
         complex_src = False
     sr = (r1 - r0) / data.shape[1]
     sc = (c1 - c0) / data.shape[2]
-    map_x, map_y = ortho_kernels.remap_maps(np.ascontiguousarray(line, np.float64),
-                                            np.ascontiguousarray(col, np.float64),
-                                            float(r0), float(c0), float(sr), float(sc))
     invalid = ~valid
     interp = RESAMPLING[resampling]
+    where = (np.ascontiguousarray(line, np.float64), np.ascontiguousarray(col, np.float64),
+             float(r0), float(c0), float(sr), float(sc))
     # lanczos: OpenCV rounds float maps to its 1/32-pixel steps from float32; rounded here
     # from float64 instead, the step does not depend on where the window starts
-    maps = (map_x, map_y) if interp != cv2.INTER_LANCZOS4 else ortho_kernels.remap_maps_fixed(
-        np.ascontiguousarray(line, np.float64), np.ascontiguousarray(col, np.float64),
-        float(r0), float(c0), float(sr), float(sc))
+    maps = (ortho_kernels.remap_maps(*where) if interp != cv2.INTER_LANCZOS4
+            else ortho_kernels.remap_maps_fixed(*where))
     for b in range(data.shape[0]):
         arr = data[b]
         if complex_src:
@@ -190,7 +178,9 @@ def remap_tile(src, bands, line, col, resampling="bilinear", amplitude=False,
                 # (no power is negative without noise removal): bilinear there instead
                 neg = res < 0
                 if neg.any():
-                    res[neg] = cv2.remap(arr, map_x, map_y, cv2.INTER_LINEAR,
+                    linear = maps if interp != cv2.INTER_LANCZOS4 else \
+                        ortho_kernels.remap_maps(*where)
+                    res[neg] = cv2.remap(arr, *linear, cv2.INTER_LINEAR,
                                          borderMode=cv2.BORDER_REPLICATE)[neg]
         if not np.shares_memory(res, out[b]):
             out[b] = res

@@ -44,26 +44,20 @@ def scene_looks(model: SensorModel, grid: OutputGrid, dem: Dem) -> tuple:
     grid that the image covers, rounded down; once per scene and grid, so that every tile
     averages the same boxes (a factor of each tile's own medians changed between tiles of
     the same scene)."""
+    from ..geocode.grid import project_grid_points
     key = (id(model), grid.width, grid.height, tuple(grid.transform)[:6])
     got = _LOOKS.get(key)
     if got is not None:
         return got[1]
-    from ..geodesy import geodetic_to_ecef, transform_xy
-    res = grid.resolution
-    t = grid.transform
     u = (np.arange(17) + 0.5) / 17
-    cc, rr = np.meshgrid(u * grid.width, u * grid.height)
-    x, y = t.c + cc.ravel() * t.a, t.f + rr.ravel() * t.e
-    xs = np.concatenate([x, x + res, x])
-    ys = np.concatenate([y, y, y - res])
-    lon, lat = transform_xy(xs, ys, grid.crs, "EPSG:4326")
-    h = dem.sample_geodetic(lon, lat)
-    h = np.where(np.isfinite(h), h, np.nanmedian(h) if np.isfinite(h).any() else 0.0)
-    p = model.ground_to_image(geodetic_to_ecef(np.radians(lat), np.radians(lon), h))
+    rr, cc = np.meshgrid(u * grid.height - 0.5, u * grid.width - 0.5, indexing="ij")
+    rr, cc = rr.ravel(), cc.ravel()
+    # each point, the point one pixel east of it, and the point one pixel south
+    p, _ = project_grid_points(model, grid, dem, np.concatenate([rr, rr, rr + 1]),
+                               np.concatenate([cc, cc + 1, cc]))
     line, col = np.asarray(p.line).reshape(3, -1), np.asarray(p.column).reshape(3, -1)
-    im = model.scene.image
-    inside = ((line[0] >= 0) & (line[0] <= im.lines - 1) & (col[0] >= 0)
-              & (col[0] <= im.columns - 1) & np.isfinite(line).all(0) & np.isfinite(col).all(0))
+    inside = (model.scene.image.contains(line[0], col[0], margin=0.0)
+              & np.isfinite(line).all(0) & np.isfinite(col).all(0))
     out = (1, 1)
     if inside.any():
         span_r = np.median(np.abs(line[1] - line[0])[inside] + np.abs(line[2] - line[0])[inside])
@@ -168,8 +162,8 @@ def render_tile(model: SensorModel, src, layout: BandLayout, dem: Dem, grid: Out
         require_noise(model.scene)
         noise = cal.noise.power
     looks = scene_looks(model, grid, dem) if options.multilook else None
-    img = remap_tile(src, bands, line, col, options.resampling, options.amplitude,
-                     options.multilook, power=power, noise=noise, looks=looks)
+    img = remap_tile(src, bands, line, col, options.resampling, options.amplitude, looks,
+                     power=power, noise=noise)
     if q in ("sigma0", "gamma0") and not (cal is not None and cal.defines(q)):
         cos_e = ellipsoid_incidence_cos(model, grid, tile, dem, line, col)
         sin_e = np.sqrt(np.clip(1.0 - cos_e ** 2, 0.0, 1.0))
