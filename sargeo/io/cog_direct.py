@@ -438,9 +438,10 @@ class CogBuilder:
             # the encoders run without the GIL: one per core keeps every core busy while
             # the caller computes the next tiles (deflate costs about as much as the tile)
             self.workers = core_threads()
-            self.pool = ThreadPoolExecutor(self.workers)
-            self.lock = threading.Lock()
+            # the spill first: a pool without it would make close() fail on it and hide why
             self.spill = open(self.folder / "blocks.bin", "wb")
+            self.lock = threading.Lock()
+            self.pool = ThreadPoolExecutor(self.workers)
         while len(self.pending) >= 2 * self.workers:
             self.pending.pop(0).result()
         self.pending.append(self.pool.submit(self._encode, data, r0, c0))
