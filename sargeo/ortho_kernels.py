@@ -142,36 +142,43 @@ def finite_bounds(line, col):
     return lmin, lmax, cmin, cmax
 
 
-@nb.njit(cache=True, nogil=True)
-def count_finite(a):
-    """The number of finite entries of ``a`` (1-D)."""
-    n = 0
-    for i in range(a.size):
-        v = a[i]
-        if v - v == 0.0:
-            n += 1
-    return n
+#: entries per block of :func:`finite_counts`
+FINITE_BLOCK = 1024
 
 
 @nb.njit(cache=True, nogil=True)
-def finite_indices(a, ranks):
+def finite_counts(a):
+    """The number of finite entries of ``a`` (1-D) before each block of
+    :data:`FINITE_BLOCK` entries, and in all (the last entry): for :func:`finite_indices`."""
+    nblk = (a.size + FINITE_BLOCK - 1) // FINITE_BLOCK
+    out = np.zeros(nblk + 1, np.int64)
+    for b in range(nblk):
+        n = 0
+        for i in range(b * FINITE_BLOCK, min((b + 1) * FINITE_BLOCK, a.size)):
+            v = a[i]
+            n += 1 if v - v == 0.0 else 0
+        out[b + 1] = out[b] + n
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def finite_indices(a, counts, ranks):
     """The indices into ``a`` (1-D) of its finite entries of the given ranks (0: the first
-    finite entry; ranks below :func:`count_finite`, in any order, repeats allowed): what
-    ``np.flatnonzero(np.isfinite(a))[ranks]`` gives, in one pass and without the index of
-    every finite entry."""
-    order = np.argsort(ranks)
+    finite entry; ranks below the count of finite entries, in any order, repeats allowed):
+    what ``np.flatnonzero(np.isfinite(a))[ranks]`` gives, from ``counts``
+    (:func:`finite_counts` of ``a``) and a scan of one block per rank."""
     out = np.empty(ranks.size, np.int64)
-    n = 0
-    m = 0
-    for i in range(a.size):
-        if m == ranks.size:
-            break
-        v = a[i]
-        if v - v == 0.0:
-            while m < ranks.size and ranks[order[m]] == n:
-                out[order[m]] = i
-                m += 1
-            n += 1
+    for m in range(ranks.size):
+        r = ranks[m]
+        b = np.searchsorted(counts, r, side="right") - 1
+        n = counts[b]
+        for i in range(b * FINITE_BLOCK, min((b + 1) * FINITE_BLOCK, a.size)):
+            v = a[i]
+            if v - v == 0.0:
+                if n == r:
+                    out[m] = i
+                    break
+                n += 1
     return out
 
 

@@ -137,14 +137,16 @@ def test_finite_indices_are_the_ranked_finite_entries():
     from sargeo import ortho_kernels
     rng = np.random.default_rng(0)
     for trial in range(50):
-        a = rng.random(int(rng.integers(1, 2000)))
+        a = rng.random(int(rng.integers(1, 5000)))     # (blocks of 1024 entries)
         a[rng.random(a.size) < rng.random()] = np.nan
         a[rng.random(a.size) < 0.01] = np.inf
         idx = np.flatnonzero(np.isfinite(a))
-        assert ortho_kernels.count_finite(a) == idx.size
+        counts = ortho_kernels.finite_counts(a)
+        assert counts[-1] == idx.size
         if idx.size:
             ranks = rng.integers(0, idx.size, 64)
-            np.testing.assert_array_equal(ortho_kernels.finite_indices(a, ranks), idx[ranks])
+            np.testing.assert_array_equal(ortho_kernels.finite_indices(a, counts, ranks),
+                                          idx[ranks])
 
 
 def _lut_reference(nr, nc, nodes, dem, off, levels, lines, columns, rows, cols):

@@ -16,6 +16,12 @@ from .grid import OutputGrid, Tile
 from .terrain import _local_incidence, layover_shadow_mask
 
 
+def _same_crs(a, b) -> bool:
+    """Whether two CRSs are the same one (by their WKT, cached per CRS object)."""
+    from ..geodesy import _crs_key
+    return a is b or _crs_key(a) == _crs_key(b)
+
+
 def geocode_tile(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
                  want_incidence: bool = False, want_mask: bool = False):
     """(line, column) of every pixel centre of ``tile`` (NaN where not imaged), and the local
@@ -104,8 +110,11 @@ def _interpolated(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem, st
     rr, cc = np.meshgrid(tile.row0 + nr, tile.col0 + nc, indexing="ij")
     x, y = pixel_centres(grid.transform, rr.ravel(), cc.ravel())
     lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
-    dx, dy = transform_xy(lon, lat, "EPSG:4326", dem.crs)
-    dcol, drow = dem.index_of(dx, dy)
+    # the DEM's own map coordinates: the grid's where the two share a CRS (the usual case:
+    # the DEM reprojected to the output's), otherwise through lon/lat
+    same = _same_crs(grid.crs, dem.crs)
+    dcol, drow = dem.index_of(*((x, y) if same else
+                                transform_xy(lon, lat, "EPSG:4326", dem.crs)))
     from .. import ortho_kernels
     dc2 = np.stack([dcol, drow]).reshape(2, nr.size, nc.size)
     # heights within the tile lie between the extremes of the DEM pixels around it (bilinear
@@ -134,11 +143,12 @@ def _interpolated(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem, st
     piecewise = im.ground_range is not None or im.bursts is not None
     nodes = np.empty((8, nr.size, nc.size))
     nodes[0:2] = dc2
-    for k, hk in enumerate(levels):
-        p = model.ground_to_image(geodetic_to_ecef(la, lo, np.full(la.shape, hk)))
-        a, b = (p.time_s, p.range_m) if piecewise else (p.line, p.column)
-        nodes[2 + k] = np.where(p.valid, a, np.nan).reshape(nr.size, nc.size)
-        nodes[5 + k] = np.where(p.valid, b, np.nan).reshape(nr.size, nc.size)
+    # the three levels in one call (the points are solved one by one: the same solutions)
+    p = model.ground_to_image(geodetic_to_ecef(np.tile(la, 3), np.tile(lo, 3),
+                                               np.repeat(levels, la.size)))
+    a, b = (p.time_s, p.range_m) if piecewise else (p.line, p.column)
+    nodes[2:5] = np.where(p.valid, a, np.nan).reshape(3, nr.size, nc.size)
+    nodes[5:8] = np.where(p.valid, b, np.nan).reshape(3, nr.size, nc.size)
     # the kernel's inside test applies to lines and columns, not to times and ranges
     lim_l, lim_c = (1e300, 1e300) if piecewise else (im.lines, im.columns)
     line, col = ortho_kernels.interpolated_lut(nr, nc, nodes, dem.heights_m,
@@ -151,14 +161,16 @@ def _interpolated(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem, st
         col = np.where(inside, col, np.nan)
     # check against the exact solution
     # random pixels inside the image (as rng.choice among the finite ones draws them)
-    n_in = ortho_kernels.count_finite(line.ravel())
-    pick = (ortho_kernels.finite_indices(line.ravel(), rng.integers(0, n_in, checks)) if n_in
+    flat = line.ravel()
+    counts = ortho_kernels.finite_counts(flat)
+    n_in = int(counts[-1])
+    pick = (ortho_kernels.finite_indices(flat, counts, rng.integers(0, n_in, checks)) if n_in
             else rng.integers(0, line.size, checks))
     pr = np.concatenate([[0, 0, tile.rows - 1, tile.rows - 1], pick // tile.cols])
     pc = np.concatenate([[0, tile.cols - 1, 0, tile.cols - 1], pick % tile.cols])
     xs, ys = pixel_centres(grid.transform, tile.row0 + pr, tile.col0 + pc)
     lon_s, lat_s = transform_xy(xs, ys, grid.crs, "EPSG:4326")
-    h_s = dem.sample_geodetic(lon_s, lat_s)
+    h_s = dem.sample(xs, ys) if same else dem.sample_geodetic(lon_s, lat_s)
     ex = model.ground_to_image(geodetic_to_ecef(np.radians(lat_s), np.radians(lon_s),
                                                 np.nan_to_num(h_s)))
     ex_in = ex.valid & np.isfinite(h_s) & im.contains(ex.line, ex.column)
