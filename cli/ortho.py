@@ -86,10 +86,12 @@ def add_arguments(p):
                         "zero or negative power has no dB: NaN, nodata)")
     p.add_argument("--multilook", action="store_true",
                    help="average source pixels in boxes of about one output pixel first")
-    p.add_argument("--tile-size", type=positive_int, default=512,
+    p.add_argument("--tile-size", type=positive_int, default=None,
                    help="output tile side in pixels: the unit of work and of memory per task "
-                        "(default 512; 16-8192); with the interpolated geometry (no --exact) "
-                        "each tile has its own nodes: positions differ by up to 0.01 px")
+                        "(default 1024 for one scene with --out, 512 with --out-dir, where "
+                        "it is also the unit of the scenes' windows and tile files; "
+                        "16-8192); with the interpolated geometry (no --exact) each tile has "
+                        "its own nodes: positions differ by up to 0.01 px")
     p.add_argument("--compress", default="deflate", choices=["deflate", "zstd", "lzw", "none"],
                    help="COG compression, float predictor (default deflate; zstd writes "
                         "faster but needs GDAL >= 2.3 to read)")
@@ -224,6 +226,9 @@ def run(args) -> int:
     mosaic_layers = [s for s in layers if s == "source"]
     layers = tuple(s for s in layers if s != "source")
     from sargeo.ortho import OrthoOptions
+    from sargeo.ortho.options import BLOCK_TILE, SINGLE_TILE
+    if args.tile_size is None:
+        args.tile_size = SINGLE_TILE if args.out is not None else BLOCK_TILE
     # validated now (tile size, layers, choices): before any work
     options = OrthoOptions(args.resampling, layers, args.amplitude, args.multilook, args.exact,
                            args.tile_size, args.compress, args.radiometry, args.db,

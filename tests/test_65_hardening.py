@@ -341,7 +341,8 @@ def test_adjust_log_names_the_phases(tmp_path, capsys):
 
 # 12. help
 def test_help_describes_scene_bounds_tile_size_and_sigma_defaults(capsys):
-    for cmd, words in [("ortho", ["--bounds", "output CRS", "--tile-size", "default 512",
+    for cmd, words in [("ortho", ["--bounds", "output CRS", "--tile-size",
+                                  "default 1024 for one scene",
                                   "SCENE", "sargeo-scene/1"]),
                        ("orient", ["SCENE", "sargeo-scene/1", "default 10", "default 0.5"]),
                        ("adjust", ["default 10", "default 50"])]:

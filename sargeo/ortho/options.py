@@ -21,6 +21,16 @@ COMPRESSION = {"deflate": dict(compress="deflate", zlevel=1),
 LAYERS = ("lut", "incidence", "mask", "area")
 
 
+#: the default tile side (px) of block production: the unit of each task, of its tile file and
+#: of the scenes' windows on the block grid
+BLOCK_TILE = 512
+#: the default tile side (px) of a single-scene ortho (--out): the unit of work only; larger
+#: tiles spread each tile's fixed costs (its node solutions, its checks, the Python between
+#: its kernels) over four times the pixels: 10-13 % less time than 512 px on the benchmark
+#: grid (2048 px tiles are slower again: their arrays leave the caches)
+SINGLE_TILE = 1024
+
+
 @dataclass(frozen=True)
 class OrthoSummary:
     """What an ortho run produced: grid and pixel counts."""
@@ -41,7 +51,9 @@ class OrthoOptions:
     amplitude: bool = False
     multilook: bool = False
     exact: bool = False
-    tile_size: int = 512
+    #: output tile side (px): the block production's default (:data:`BLOCK_TILE`); the
+    #: single-scene ortho takes :data:`SINGLE_TILE` unless told
+    tile_size: int = BLOCK_TILE
     compress: str = "deflate"
     radiometry: str = "dn"
     db: bool = False

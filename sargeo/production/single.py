@@ -11,7 +11,7 @@ from typing import Callable, Optional
 from ..errors import InputError
 from ..geocode.grid import OutputGrid
 from ..io.raster import Dem
-from ..ortho.options import OrthoOptions, OrthoSummary
+from ..ortho.options import SINGLE_TILE, OrthoOptions, OrthoSummary
 from ..sensors import SensorModel
 from .block import plan_block
 from .job import (DemSource, OrthoJob, assemble_scene, cog_layout, overview_kinds,
@@ -26,7 +26,7 @@ AHEAD_BYTES = 256 << 20
 
 def orthorectify(model: SensorModel, raster_path, dem: Dem, grid: OutputGrid, out_path,
                  resampling: str = "bilinear", layers=(), amplitude: bool = False,
-                 tile_size: int = 512, tags: Optional[dict] = None, multilook: bool = False,
+                 tile_size: int = SINGLE_TILE, tags: Optional[dict] = None, multilook: bool = False,
                  exact: bool = False, compress: str = "deflate",
                  progress: Optional[Callable] = None, radiometry: str = "dn",
                  db: bool = False, noise_removal: bool = False) -> OrthoSummary:
