@@ -16,10 +16,26 @@ from .grid import OutputGrid, Tile
 from .terrain import _local_incidence, layover_shadow_mask
 
 
+_SAME: dict = {}
+
+
 def _same_crs(a, b) -> bool:
-    """Whether two CRSs are the same one (by their WKT, cached per CRS object)."""
+    """Whether two CRSs are the same (PROJ's equivalence, axis order aside: sargeo's
+    coordinates are always x/east first), cached by their WKTs (a DEM read from a file and
+    the grid's CRS are rarely the same object, nor the same WKT)."""
+    import pyproj
+
     from ..geodesy import _crs_key
-    return a is b or _crs_key(a) == _crs_key(b)
+    if a is b:
+        return True
+    key = (_crs_key(a), _crs_key(b))
+    got = _SAME.get(key)
+    if got is None:
+        if len(_SAME) > 256:
+            _SAME.clear()
+        got = _SAME[key] = pyproj.CRS.from_user_input(a).equals(
+            pyproj.CRS.from_user_input(b), ignore_axis_order=True)
+    return got
 
 
 def geocode_tile(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
