@@ -727,7 +727,7 @@ class _BlockCopier:
             self.copy(*ref)
 
     def put(self, data: bytes):
-        _write_all(self.fd, struct.pack("<I", len(data)) + data + data[-4:])
+        _write_all(self.fd, struct.pack("<I", len(data)), data, data[-4:])
 
     def copy(self, path, offset: int, count: int):
         src = self.handles.get(path)
@@ -757,10 +757,20 @@ class _BlockCopier:
         self.handles.clear()
 
 
-def _write_all(fd: int, data: bytes):
-    view = memoryview(data)
-    while view:
-        view = view[os.write(fd, view):]
+def _write_all(fd: int, *parts: bytes):
+    """``parts`` written to ``fd`` one after the other, whole (gathered by one system call
+    where there is ``os.writev``: a block is not copied to put its leader before it)."""
+    views = [memoryview(b) for b in parts if len(b)]
+    while views:
+        if hasattr(os, "writev"):
+            n = os.writev(fd, views)
+        else:
+            n = os.write(fd, views[0])
+        while views and n >= len(views[0]):
+            n -= len(views[0])
+            views.pop(0)
+        if n:
+            views[0] = views[0][n:]
 
 
 def _ifds(layout: CogLayout, geo: dict, coding: dict, big: bool) -> list:
