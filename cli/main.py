@@ -173,6 +173,18 @@ def _lost_interrupt() -> bool:
     return interrupted() or any(isinstance(e, KeyboardInterrupt) for e in _UNRAISED)
 
 
+def _to_log_file(level: int, message: str) -> None:
+    """``message`` into the --log-file only (what the command prints itself on its way out:
+    the stderr handler would print it twice)."""
+    root = logging.getLogger("sargeo")
+    for h in root.handlers:
+        if isinstance(h, logging.FileHandler):
+            try:
+                h.handle(root.makeRecord(root.name, level, __file__, 0, message, (), None))
+            except Exception:  # noqa: BLE001 - the log is a record, not the command
+                pass
+
+
 def _interrupted(process: bool) -> int:
     """``sargeo: interrupted``, exit 130. As the process's entry point, a further SIGINT (a
     second Ctrl-C while Python shuts down) is blocked, so that the exit status stays 130."""
@@ -180,6 +192,7 @@ def _interrupted(process: bool) -> int:
         from .common import block_sigint
         block_sigint()
     print("sargeo: interrupted", file=sys.stderr)
+    _to_log_file(logging.ERROR, "interrupted (exit 130)")
     return 130
 
 
@@ -272,6 +285,7 @@ def _main(argv=None) -> int:
         if args.debug:
             raise
         print(f"sargeo: error: {exc}", file=sys.stderr)
+        _to_log_file(logging.ERROR, f"error: {exc} (exit 2)")
         return 2
     except KeyboardInterrupt:
         return _interrupted(process)
@@ -282,6 +296,8 @@ def _main(argv=None) -> int:
             raise
         print(f"sargeo: internal error: {type(exc).__name__}: {exc} (run with --debug for "
               "the traceback)", file=sys.stderr)
+        import traceback
+        _to_log_file(logging.ERROR, f"internal error (exit 1):\n{traceback.format_exc()}")
         return 1
     finally:
         sys.unraisablehook = hook
