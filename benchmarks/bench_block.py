@@ -45,7 +45,10 @@ def sargeo(*argv, log=None, checkout=None):
     if checkout is None:
         cmd = [sys.executable, "-m", "sargeo_cli.main", *[str(a) for a in argv]]
     else:
-        boot = (f"import sys; sys.path.insert(0, {str(checkout)!r}); from cli.main import main; "
+        # the checkout's cli as sargeo_cli, the name its commands are imported by (which an
+        # installed sargeo's finder would otherwise resolve to the installed cli)
+        boot = (f"import sys; sys.path.insert(0, {str(checkout)!r}); import cli; "
+                "sys.modules['sargeo_cli'] = cli; from sargeo_cli.main import main; "
                 "sys.exit(main(sys.argv[1:]))")
         cmd = [sys.executable, "-c", boot, *[str(a) for a in argv]]
         env = dict(os.environ, PYTHONPATH=str(checkout))   # the dask workers too
