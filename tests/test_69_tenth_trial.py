@@ -61,3 +61,25 @@ def test_single_scene_tiles_default_to_1024_and_agree_with_512(tmp_path, capsys)
     np.testing.assert_array_equal(de[1:], te[1:])
     assert np.array_equal(np.isfinite(de[0]), np.isfinite(te[0]))
     assert np.nanmax(np.abs(de[0] - te[0])) < 0.02
+
+
+def test_the_dem_shares_the_grid_crs_by_equivalence_not_by_wkt(tmp_path):
+    """The interpolated geometry takes the DEM's index from the grid's own coordinates when
+    the two CRSs are the same one, however spelled (a DEM read back from its file carries
+    GDAL's WKT, the grid pyproj's), and goes through lon/lat otherwise."""
+    import pyproj
+    from rasterio.transform import from_origin
+
+    from sargeo.geocode.tile import _same_crs
+    from sargeo.io.raster import read_dem
+    utm = pyproj.CRS.from_epsg(32649)
+    path = tmp_path / "dem.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=4, height=4, count=1, dtype="float32",
+                       crs=utm.to_wkt(), transform=from_origin(500000, 3800000, 10, 10)) as ds:
+        ds.write(np.zeros((1, 4, 4), np.float32))
+    dem = read_dem(path)
+    assert dem.crs.to_wkt() != utm.to_wkt()           # not the same text
+    assert _same_crs(utm, dem.crs)
+    assert _same_crs(pyproj.CRS.from_proj4("+proj=utm +zone=49 +datum=WGS84"), utm)
+    assert not _same_crs(pyproj.CRS.from_epsg(32650), dem.crs)
+    assert not _same_crs(pyproj.CRS.from_epsg(4326), utm)
