@@ -37,7 +37,11 @@ from .common import (Progress, SCENE_FORMATS, add_dem_args, add_model_args, chec
                      check_free_space, check_orientation_covers, check_output_file,
                      check_writable_folder, dem_spec, finite_float, input_paths, load_orientation,
                      load_scene, log, non_negative_float, non_negative_int, outputs_committed,
-                     plural, positive_float, positive_int, scene_files, size_text)
+                     plural, positive_float, scene_files, size_text)
+from .common import _number
+
+#: --tile-size: the range OrthoOptions takes, checked as argparse checks the other numbers
+_tile_side = _number(int, lambda v: 16 <= v <= 8192, "an integer from 16 to 8192 pixels")
 
 
 def add_arguments(p):
@@ -86,7 +90,7 @@ def add_arguments(p):
                         "zero or negative power has no dB: NaN, nodata)")
     p.add_argument("--multilook", action="store_true",
                    help="average source pixels in boxes of about one output pixel first")
-    p.add_argument("--tile-size", type=positive_int, default=None,
+    p.add_argument("--tile-size", type=_tile_side, default=None,
                    help="output tile side in pixels: the unit of work and of memory per task "
                         "(default 1024 for one scene with --out, 512 with --out-dir, where "
                         "it is also the unit of the scenes' windows and tile files; "

@@ -63,7 +63,8 @@ def test_an_output_larger_than_the_free_disk_is_refused(tmp_path):
 # 2. numeric flags
 @pytest.mark.parametrize("flag,value", [("--resolution", "0"), ("--resolution", "-1"),
                                         ("--resolution", "nan"), ("--resolution", "inf"),
-                                        ("--tile-size", "0"), ("--feather-px", "-1"),
+                                        ("--tile-size", "0"), ("--tile-size", "99999"),
+                                        ("--feather-px", "-1"),
                                         ("--geoid-offset-m", "nan"), ("--max-pixels", "0")])
 def test_zero_negative_or_non_finite_numbers_exit_2(tmp_path, capsys, flag, value):
     code, _, err = run(capsys, *ORTHO, "--out", tmp_path / "x.tif", flag, value)

@@ -34,6 +34,8 @@ def test_a_raster_cut_short_is_exit_2_naming_it(tmp_path, capsys):
     code, _, err = run_cli(capsys, *ORTHO, "--raster", cut, "--out", out)
     line = one_error(code, err, str(cut))
     assert "pixels of rows" in line and "truncated or damaged" in line
+    # GDAL's own reason, not rasterio's "See previous exception for details"
+    assert "See previous exception" not in line and "got ''" not in line
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == [
         "cut.tif", "whole.tif"]
     # the whole copy is fine

@@ -48,7 +48,20 @@ def _read_window(src, bands, r0, r1, c0, c1, fr, fc):
         raise InputError(getattr(src, "name", "the image"),
                          f"pixels of rows {r0}..{r1 - 1}, columns {c0}..{c1 - 1}",
                          "pixels GDAL can read (is the file truncated or damaged?)",
-                         got=str(exc)) from None
+                         got=_gdal_reason(exc)) from None
+
+
+def _gdal_reason(exc) -> str:
+    """GDAL's own words for a failed read: the innermost error of the exception's chain
+    (rasterio's outermost one only says "See previous exception for details")."""
+    reason, seen = str(exc), 0
+    while exc is not None and seen < 10:
+        text = str(exc).strip()
+        if text and "See previous exception" not in text:
+            reason = text
+        exc = exc.__cause__ or exc.__context__
+        seen += 1
+    return reason
 
 
 def _read(src, bands, r0, r1, c0, c1, fr, fc):
