@@ -83,3 +83,13 @@ def test_the_dem_shares_the_grid_crs_by_equivalence_not_by_wkt(tmp_path):
     assert _same_crs(pyproj.CRS.from_proj4("+proj=utm +zone=49 +datum=WGS84"), utm)
     assert not _same_crs(pyproj.CRS.from_epsg(32650), dem.crs)
     assert not _same_crs(pyproj.CRS.from_epsg(4326), utm)
+
+
+def test_a_scene_given_as_the_orientation_is_named_for_its_format(tmp_path, capsys):
+    """(stop 29 left it alone: the line named the scene's first key, ``id``, as one an
+    orientation does not allow)."""
+    code, _, err = run_cli(capsys, "ortho", S / "scene.json", "--dem", S / "dem.tif",
+                           "--orientation", S / "scene.json", "--out", tmp_path / "o.tif")
+    line = one_error(code, err, "scene.json")
+    assert "format: expected 'sargeo-orientation/1'" in line and "sargeo-scene/1" in line
+    assert not (tmp_path / "o.tif").exists()
