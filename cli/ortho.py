@@ -526,14 +526,33 @@ def _single(args, model, raster, dem, grid, options, tags) -> int:
     outputs_committed()        # (a quicklook, a second's work, is then made in any case)
     if summary.data_pixels == 0:
         Path(args.out).unlink(missing_ok=True)       # an all-nodata ortho is no result
-        log.error("no output pixel has data (the image does not cover the grid): nothing "
-                  "written")
+        log.error("no output pixel has data (%s): nothing written",
+                  _why_no_data(grid, dem, summary))
         return 1
     log.info("%d data pixels of %d written to %s", summary.data_pixels,
              grid.width * grid.height, args.out)
     if args.quicklook:
         quicklook(args.out, args.quicklook)
     return 0
+
+
+def _why_no_data(grid, dem, summary) -> str:
+    """Why an ortho has no data pixel: the image's pixels are nodata where it covers the
+    grid, the DEM has no height anywhere on the grid (33 x 33 points of it), or the image
+    does not cover the part of the grid the DEM covers."""
+    import numpy as np
+    if summary.footprint_pixels > 0:
+        return "the image's pixels are nodata wherever it covers the grid"
+
+    from sargeo.geodesy import transform_xy
+    from sargeo.io.raster import pixel_centres
+    rr, cc = np.meshgrid(np.linspace(0, grid.height - 1, 33), np.linspace(0, grid.width - 1, 33),
+                         indexing="ij")
+    x, y = pixel_centres(grid.transform, rr.ravel(), cc.ravel())
+    lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
+    if not np.isfinite(dem.sample_geodetic(lon, lat)).any():
+        return "the DEM has no height on the grid"
+    return "the image does not cover the part of the grid that the DEM covers"
 
 
 def _block(args, models, rasters, dem, grid, options, mosaic_layers, tags, remote) -> int:

@@ -717,7 +717,8 @@ def test_an_ortho_without_data_pixels_leaves_no_file(tmp_path, capsys):
         ds.write(np.full((prof["count"], prof["height"], prof["width"]), np.nan, np.float32))
     out = tmp_path / "o" / "x.tif"
     code, _, err = run(capsys, *ORTHO, "--raster", blank, "--out", out, "--resolution", "4")
-    one_error(code, err, "no output pixel has data", want=1)
+    line = one_error(code, err, "no output pixel has data", want=1)
+    assert "pixels are nodata" in line
     assert not (tmp_path / "o").exists() or not list((tmp_path / "o").iterdir())
 
 

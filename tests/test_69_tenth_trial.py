@@ -93,3 +93,25 @@ def test_a_scene_given_as_the_orientation_is_named_for_its_format(tmp_path, caps
     line = one_error(code, err, "scene.json")
     assert "format: expected 'sargeo-orientation/1'" in line and "sargeo-scene/1" in line
     assert not (tmp_path / "o.tif").exists()
+
+
+def test_an_ortho_over_a_dem_hole_says_the_dem_has_no_height(tmp_path, capsys):
+    """(stop 29 left it alone: --bounds inside a hole of the DEM said 'the image does not
+    cover the grid', which it does)."""
+    with rasterio.open(S / "dem.tif") as ds:
+        prof, h, b = ds.profile, ds.read(1), ds.bounds
+    h[100:160, 100:160] = np.nan
+    prof.update(nodata=np.nan)
+    hole = tmp_path / "dem_hole.tif"
+    with rasterio.open(hole, "w", **prof) as ds:
+        ds.write(h[None])
+    res = prof["transform"].a
+    x0, x1 = b.left + res * 110, b.left + res * 150
+    y0, y1 = b.top - res * 150, b.top - res * 110
+    out = tmp_path / "o.tif"
+    code, _, err = run_cli(capsys, "ortho", S / "scene.json", "--dem", hole, "--orientation",
+                           S / "orientation.json", "--out", out, "--geoid", "none",
+                           "--bounds", x0, y0, x1, y1)
+    line = one_error(code, err, "no output pixel has data", want=1)
+    assert "the DEM has no height on the grid" in line
+    assert not out.exists()
