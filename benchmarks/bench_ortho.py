@@ -62,7 +62,8 @@ def make_inputs(folder: Path, out_size: int, res: float):
     return sc, crs, (float(x0[0]), float(y0[0]))
 
 
-def run_ortho(folder: Path, out_size: int, res: float, out: Path, compress="deflate"):
+def run_ortho(folder: Path, out_size: int, res: float, out: Path, compress="deflate",
+              tile_size=None):
     from sargeo.io.raster import read_dem
     from sargeo.io.scene_json import read_scene
     from sargeo.sensors import SensorModel
@@ -77,7 +78,8 @@ def run_ortho(folder: Path, out_size: int, res: float, out: Path, compress="defl
     half = out_size * res / 2
     grid = output_grid(model, dem, res, full.crs, (cx - half, cy - half, cx + half, cy + half))
     t0 = time.perf_counter()
-    orthorectify(model, folder / "img.tif", dem, grid, out, compress=compress)
+    extra = {} if tile_size is None else {"tile_size": tile_size}
+    orthorectify(model, folder / "img.tif", dem, grid, out, compress=compress, **extra)
     return grid, time.perf_counter() - t0
 
 
@@ -147,7 +149,7 @@ def whole_vs_floor(folder: Path, a):
         import os
         load = os.getloadavg()[0]
         cpu0, faults0, steal0 = os.times(), resource.getrusage(resource.RUSAGE_SELF), _steal()
-        g2, dt = run_ortho(folder, a.size, a.res, folder / "o.tif")
+        g2, dt = run_ortho(folder, a.size, a.res, folder / "o.tif", tile_size=a.tile_size)
         cpu1, faults1, steal1 = os.times(), resource.getrusage(resource.RUSAGE_SELF), _steal()
         npx = g2.width * g2.height
         remap_rate, write_rate = floor_rates(folder, g2.width, g2.height)
@@ -225,6 +227,9 @@ def main():
                     help="only part 4 (gamma0-rtc against the plain ortho)")
     ap.add_argument("--whole-only", action="store_true",
                     help="only part 2 (the whole ortho against its floor, deflate)")
+    ap.add_argument("--tile-size", type=positive_int, default=None,
+                    help="part 2 with tiles of this side (default: the single-scene ortho's, "
+                         "1024 px; 512 was the default before)")
     ap.add_argument("--repeat", type=positive_int, default=1,
                     help="part 2 this many times, ortho and floor in turn (best of each)")
     ap.add_argument("--codec-only", action="store_true",

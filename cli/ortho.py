@@ -40,8 +40,13 @@ from .common import (Progress, SCENE_FORMATS, add_dem_args, add_model_args, chec
                      plural, positive_float, scene_files, size_text)
 from .common import _number
 
-#: --tile-size: the range OrthoOptions takes, checked as argparse checks the other numbers
-_tile_side = _number(int, lambda v: 16 <= v <= 8192, "an integer from 16 to 8192 pixels")
+
+def _tile_side(text):
+    """--tile-size: the range OrthoOptions takes, checked as argparse checks the other
+    numbers (sargeo.ortho imported only when the flag is given: --help stays quick)."""
+    from sargeo.ortho.options import TILE_RANGE
+    lo, hi = TILE_RANGE
+    return _number(int, lambda v: lo <= v <= hi, f"an integer from {lo} to {hi} pixels")(text)
 
 
 def add_arguments(p):
@@ -527,7 +532,7 @@ def _single(args, model, raster, dem, grid, options, tags) -> int:
     if summary.data_pixels == 0:
         Path(args.out).unlink(missing_ok=True)       # an all-nodata ortho is no result
         log.error("no output pixel has data (%s): nothing written",
-                  _why_no_data(grid, dem, summary))
+                  _why_no_data(model, grid, dem, summary))
         return 1
     log.info("%d data pixels of %d written to %s", summary.data_pixels,
              grid.width * grid.height, args.out)
@@ -536,22 +541,16 @@ def _single(args, model, raster, dem, grid, options, tags) -> int:
     return 0
 
 
-def _why_no_data(grid, dem, summary) -> str:
+def _why_no_data(model, grid, dem, summary) -> str:
     """Why an ortho has no data pixel: the image's pixels are nodata where it covers the
-    grid, the DEM has no height anywhere on the grid (33 x 33 points of it), or the image
-    does not cover the part of the grid the DEM covers."""
-    import numpy as np
+    grid, the DEM has no height where the image covers the grid, or the image does not
+    cover the grid (:func:`sargeo.geocode.grid.coverage`)."""
     if summary.footprint_pixels > 0:
         return "the image's pixels are nodata wherever it covers the grid"
-
-    from sargeo.geodesy import transform_xy
-    from sargeo.io.raster import pixel_centres
-    rr, cc = np.meshgrid(np.linspace(0, grid.height - 1, 33), np.linspace(0, grid.width - 1, 33),
-                         indexing="ij")
-    x, y = pixel_centres(grid.transform, rr.ravel(), cc.ravel())
-    lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
-    if not np.isfinite(dem.sample_geodetic(lon, lat)).any():
-        return "the DEM has no height on the grid"
+    from sargeo.geocode.grid import coverage
+    inside, dem_covered = coverage(model, grid, dem)
+    if inside > 0 and dem_covered == 0:
+        return "the DEM has no height on the grid where the image covers it"
     return "the image does not cover the part of the grid that the DEM covers"
 
 

@@ -47,6 +47,19 @@ def _crs_key(crs) -> str:
 _WKT: dict = {}
 
 
+def same_crs(a, b) -> bool:
+    """Whether two CRSs are the same (PROJ's equivalence, axis order aside: sargeo's
+    coordinates are always x/east first), however spelled: a DEM read from its file carries
+    GDAL's WKT, a grid's CRS pyproj's."""
+    return a is b or _same_crs(_crs_key(a), _crs_key(b))
+
+
+@lru_cache(maxsize=64)
+def _same_crs(a: str, b: str) -> bool:
+    return pyproj.CRS.from_user_input(a).equals(pyproj.CRS.from_user_input(b),
+                                                ignore_axis_order=True)
+
+
 @lru_cache(maxsize=64)
 def _text_key(text: str) -> str:
     return parse_crs(text).to_wkt()

@@ -70,7 +70,7 @@ def test_the_dem_shares_the_grid_crs_by_equivalence_not_by_wkt(tmp_path):
     import pyproj
     from rasterio.transform import from_origin
 
-    from sargeo.geocode.tile import _same_crs
+    from sargeo.geodesy import same_crs as _same_crs
     from sargeo.io.raster import read_dem
     utm = pyproj.CRS.from_epsg(32649)
     path = tmp_path / "dem.tif"

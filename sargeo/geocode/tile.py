@@ -9,33 +9,11 @@ from typing import Optional
 
 import numpy as np
 
-from ..geodesy import geodetic_to_ecef, transform_xy
+from ..geodesy import geodetic_to_ecef, same_crs, transform_xy
 from ..io.raster import Dem, pixel_centres
 from ..sensors import SensorModel
 from .grid import OutputGrid, Tile
 from .terrain import _local_incidence, layover_shadow_mask
-
-
-_SAME: dict = {}
-
-
-def _same_crs(a, b) -> bool:
-    """Whether two CRSs are the same (PROJ's equivalence, axis order aside: sargeo's
-    coordinates are always x/east first), cached by their WKTs (a DEM read from a file and
-    the grid's CRS are rarely the same object, nor the same WKT)."""
-    import pyproj
-
-    from ..geodesy import _crs_key
-    if a is b:
-        return True
-    key = (_crs_key(a), _crs_key(b))
-    got = _SAME.get(key)
-    if got is None:
-        if len(_SAME) > 256:
-            _SAME.clear()
-        got = _SAME[key] = pyproj.CRS.from_user_input(a).equals(
-            pyproj.CRS.from_user_input(b), ignore_axis_order=True)
-    return got
 
 
 def geocode_tile(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem,
@@ -128,7 +106,7 @@ def _interpolated(model: SensorModel, grid: OutputGrid, tile: Tile, dem: Dem, st
     lon, lat = transform_xy(x, y, grid.crs, "EPSG:4326")
     # the DEM's own map coordinates: the grid's where the two share a CRS (the usual case:
     # the DEM reprojected to the output's), otherwise through lon/lat
-    same = _same_crs(grid.crs, dem.crs)
+    same = same_crs(grid.crs, dem.crs)
     dcol, drow = dem.index_of(*((x, y) if same else
                                 transform_xy(lon, lat, "EPSG:4326", dem.crs)))
     from .. import ortho_kernels

@@ -761,11 +761,9 @@ def _write_all(fd: int, *parts: bytes):
     """``parts`` written to ``fd`` one after the other, whole (gathered by one system call
     where there is ``os.writev``: a block is not copied to put its leader before it)."""
     views = [memoryview(b) for b in parts if len(b)]
+    gather = hasattr(os, "writev")
     while views:
-        if hasattr(os, "writev"):
-            n = os.writev(fd, views)
-        else:
-            n = os.write(fd, views[0])
+        n = os.writev(fd, views) if gather else os.write(fd, views[0])
         while views and n >= len(views[0]):
             n -= len(views[0])
             views.pop(0)

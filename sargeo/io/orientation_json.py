@@ -28,13 +28,11 @@ def _pair(src, where, v, n=2):
 def orientation_from_dict(d, source="orientation") -> Orientation:
     # the format first: another sargeo file (a scene given as the orientation) is named for
     # what it is, not for the first key an orientation does not have
-    if isinstance(d, dict) and isinstance(d.get("format"), str) and d["format"] != FORMAT:
+    if isinstance(d, dict) and "format" in d and d["format"] != FORMAT:
         raise InputError(source, "format", f"'{FORMAT}' (an orientation file)",
                          got=d["format"])
     _check_keys(source, d, "", {"format", "model", "groups", "calibration", "statistics"},
                 {"format", "model"})
-    if d["format"] != FORMAT:
-        raise InputError(source, "format", f"'{FORMAT}'", got=d["format"])
     _reject_nan(source, {k: v for k, v in d.items() if k != "statistics"})
     check_model_id(d["model"], source, "model")
     groups = {}

@@ -29,6 +29,8 @@ BLOCK_TILE = 512
 #: its kernels) over four times the pixels: 10-13 % less time than 512 px on the benchmark
 #: grid (2048 px tiles are slower again: their arrays leave the caches)
 SINGLE_TILE = 1024
+#: the tile sides (px) an ortho takes
+TILE_RANGE = (16, 8192)
 
 
 @dataclass(frozen=True)
@@ -86,6 +88,7 @@ class OrthoOptions:
             if layer not in LAYERS:
                 raise InputError("--layers", "layer", "names among " + ", ".join(LAYERS),
                                  got=layer)
-        if not (isinstance(self.tile_size, int) and 16 <= self.tile_size <= 8192):
-            raise InputError("--tile-size", "value", "an integer from 16 to 8192 pixels",
+        lo, hi = TILE_RANGE
+        if not (isinstance(self.tile_size, int) and lo <= self.tile_size <= hi):
+            raise InputError("--tile-size", "value", f"an integer from {lo} to {hi} pixels",
                              got=self.tile_size)
